@@ -15,6 +15,34 @@ from .spheres import fixed_mask, periodic_lengths
 _GEOMETRY_CHANGES = {"positions", "numbers", "cell", "pbc", "fixed"}
 
 
+def _differ(a, b, tol):
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape:
+        return True
+    if a.dtype == bool or b.dtype == bool:
+        return not np.array_equal(a, b)
+    return bool(a.size) and not np.abs(a - b).max() <= tol
+
+
+def _compare_atoms(old, new, tol, excluded):
+    """What :func:`ase.calculators.calculator.compare_atoms` reports, without its overhead.
+
+    The calculator is asked twice per time step; ASE's generic comparison costs ~0.12 ms a
+    call, which is 2–3 % of a step of the paper's bed.
+    """
+    if old is None:
+        return list(all_changes)
+    check = set(all_changes) - excluded
+    changes = [p for p in ("cell", "pbc") if p in check and _differ(
+        getattr(old, p)[:] if p == "cell" else old.pbc,
+        getattr(new, p)[:] if p == "cell" else new.pbc, tol)]
+    check -= {"cell", "pbc"}
+    a1, a2 = old.arrays, new.arrays
+    changes += sorted(check & (set(a1) ^ set(a2)))
+    changes += [p for p in sorted(check & set(a1) & set(a2)) if _differ(a1[p], a2[p], tol)]
+    return changes
+
+
 class StokesianCalculator(Calculator):
     """Hydrodynamic forces and terminal velocities of a sphere suspension (paper eqs. 2, A8).
 
@@ -43,6 +71,13 @@ class StokesianCalculator(Calculator):
     far_field_refresh : float
         Rebuild ``M^inf`` only after some sphere moved this far [a] (0: every solve,
         the paper's model); lubrication is always assembled anew.
+    linear_solver : "direct" | "cg"
+        ``"direct"``: a Cholesky factorization of ``R_MM`` at every solve.  ``"cg"``:
+        conjugate gradients preconditioned with the last factorization, warm-started
+        from the last solution (pays off for large 3D problems; on the paper's bed the
+        lubrication changes too much per step, see ``benchmarks/bench_performance.py``).
+    cg_tol : float
+        Relative residual at which CG stops.
 
     Notes
     -----
@@ -64,7 +99,8 @@ class StokesianCalculator(Calculator):
     implemented_properties = ["forces", "terminal_velocities"]
     default_parameters = dict(flow=0.0, gravity=-1.0, tol=1e-6, xi=None, lubrication=True,
                               lub_cutoff=4.0, min_gap=1e-6, overlap_tol=1e-6, planar="auto",
-                              far_field="auto", table_spacing=None, far_field_refresh=0.0)
+                              far_field="auto", table_spacing=None, far_field_refresh=0.0,
+                              linear_solver="direct", cg_tol=1e-8)
     _HYDRO_KEYS = ("tol", "xi", "lubrication", "lub_cutoff", "min_gap", "overlap_tol", "planar",
                    "far_field", "table_spacing")
 
@@ -86,7 +122,9 @@ class StokesianCalculator(Calculator):
             if not np.isfinite(float(p[key])):
                 raise ValueError(f"{key} must be finite, got {p[key]!r}")
         settings = HydroSettings(**{k: p[k] for k in self._HYDRO_KEYS})
-        self._solver = TerminalVelocitySolver(settings, refresh=float(p["far_field_refresh"]))
+        self._solver = TerminalVelocitySolver(settings, refresh=float(p["far_field_refresh"]),
+                                              linear_solver=p["linear_solver"],
+                                              cg_tol=float(p["cg_tol"]))
         return settings
 
     @property
@@ -102,7 +140,7 @@ class StokesianCalculator(Calculator):
         return changed
 
     def check_state(self, atoms, tol=1e-15):
-        changes = Calculator.check_state(self, atoms, tol)
+        changes = _compare_atoms(self.atoms, atoms, tol, set(self.ignored_changes))
         if self.atoms is not None:
             if not np.array_equal(self._fixed, fixed_mask(atoms)):
                 changes.append("fixed")

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 CALC_KNOBS = ("tol", "xi", "lubrication", "lub_cutoff", "min_gap", "overlap_tol", "planar",
-              "far_field", "table_spacing", "far_field_refresh", "gravity")
+              "far_field", "table_spacing", "far_field_refresh", "linear_solver", "cg_tol",
+              "gravity")
 
 
 class RunInterrupted(RuntimeError):

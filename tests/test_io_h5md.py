@@ -310,3 +310,35 @@ def test_write_rejects_changed_frame(tmp_path):
     with H5MDWriter(tmp_path / "x.h5md", scene()) as w:
         with pytest.raises(ValueError, match="frame has 5 spheres, file has 12"):
             w.write(scene(n=5))
+
+
+def _corrupt_last_chunk(path, dataset):
+    with h5py.File(path, "r") as f:
+        ds = f[dataset]
+        info = ds.id.get_chunk_info(ds.id.get_num_chunks() - 1)
+        first_frame = info.chunk_offset[0]
+    with open(path, "r+b") as fh:      # garbage where the compressed chunk should be
+        fh.seek(info.byte_offset)
+        fh.write(b"\xff" * info.size)
+    return first_frame
+
+
+def test_unreadable_final_chunk_is_cut_off_on_read_and_append(tmp_path):
+    # what a SIGKILL inside a flush can leave: the index points at a chunk never written
+    p = tmp_path / "run.h5md"
+    snaps = write_run(p, n_frames=9, flush_every=3)
+    cut = _corrupt_last_chunk(p, "particles/trajectory/velocity/value")
+    assert 0 < cut < 9
+    with pytest.warns(RuntimeWarning, match="unreadable final chunks"):
+        frames = read_h5md(p, ":")
+    assert len(frames) == cut
+    assert np.array_equal(frames[-1].positions, snaps[cut - 1].positions)
+    with pytest.raises(ValueError, match="truncate_h5md"):
+        from ase_fluidbed.io import to_universe
+        to_universe(p)
+    a = frames[-1]
+    with pytest.warns(RuntimeWarning, match="truncating"):
+        with H5MDWriter(p, a, mode="a") as w:
+            w.write(time=0.25 * cut, step=5 * cut)
+    frames = read_h5md(p, ":")
+    assert len(frames) == cut + 1 and frames[-1].info["step"] == 5 * cut

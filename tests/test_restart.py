@@ -67,12 +67,15 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
+T_SIGNAL = 200.0  # [a/U0]; a few seconds of wall time, so the signal lands mid-run
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_writes_checkpoint_and_resume_completes(tmp_path, sig):
     # long enough that the signal (1 s after the trajectory appears) lands mid-run
-    ref = simulate_point(total_time=40.0, out_dir=tmp_path / "ref", atoms=small_bed(), **RUN)
+    ref = simulate_point(total_time=T_SIGNAL, out_dir=tmp_path / "ref", atoms=small_bed(), **RUN)
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(out), "40.0"],
+    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(out), str(T_SIGNAL)],
                             stdout=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not (out / "trajectory.h5md").exists() and time.time() < deadline:
@@ -84,8 +87,8 @@ def test_signal_writes_checkpoint_and_resume_completes(tmp_path, sig):
         pytest.skip("the run finished before the signal arrived")
     assert rc == 3
     ck = read_checkpoint(out / "checkpoint.npz")
-    assert ck["time"] < 40.0
-    res = simulate_point(total_time=40.0, out_dir=out, atoms=small_bed(), **RUN)
+    assert ck["time"] < T_SIGNAL
+    res = simulate_point(total_time=T_SIGNAL, out_dir=out, atoms=small_bed(), **RUN)
     assert res["resumed_from"] == pytest.approx(ck["time"])
     last_ref = read_h5md(ref["trajectory"], index=-1)
     last = read_h5md(res["trajectory"], index=-1)
@@ -104,6 +107,9 @@ def test_sigkill_leaves_readable_trajectory_and_resumable_checkpoint(tmp_path):
     proc.wait(timeout=60)
     frames = read_h5md(out / "trajectory.h5md", index=slice(None))
     assert len(frames) >= 1
-    res = simulate_point(total_time=4.0, out_dir=out, atoms=small_bed(), **RUN)
-    assert res["resumed_from"] is not None
-    assert len(read_h5md(res["trajectory"], index=slice(None))) == 9
+    # the kill lands at an unknown time: resume to two time units past the checkpoint
+    t_ck = float(read_checkpoint(out / "checkpoint.npz")["time"])
+    total = t_ck + 2.0
+    res = simulate_point(total_time=total, out_dir=out, atoms=small_bed(), **RUN)
+    assert res["resumed_from"] == pytest.approx(t_ck)
+    assert len(read_h5md(res["trajectory"], index=slice(None))) == round(total / 0.5) + 1

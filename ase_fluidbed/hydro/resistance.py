@@ -18,11 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 from scipy.linalg import lapack
 
 from .ewald import free_space_mobility, periodic_mobility
 from .planar_table import planar_periodic_mobility
+from .iterative import cholesky_factor, cholesky_solve, preconditioned_cg
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_matrix
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
@@ -266,19 +266,19 @@ class HydroSolution:
         n = u.shape[0]
         comps = list(self.components)
         nc = len(comps)
-        idx = np.arange(n * nc).reshape(n, nc)
         mob = ~self.fixed
-        im, ifx = idx[mob].ravel(), idx[self.fixed].ravel()
+        im, ifx = _rows(mob, nc), _rows(self.fixed, nc)
         zc = comps.index(2)
         r = self.resistance
         forces = np.zeros((n, 3))
         dv = (self.terminal_velocities[mob] - u[mob])[:, comps].ravel()
-        r_mm = self.r_mm if self.r_mm is not None else r[np.ix_(im, im)]
+        r_mm = self.r_mm if self.r_mm is not None else _block(r, im, im)
         forces[np.ix_(np.flatnonzero(mob), comps)] = (r_mm @ dv).reshape(-1, nc)
-        if ifx.size:
+        if self.fixed.any():
             rel = u[:, comps].copy()
             rel[:, zc] -= self.flow
-            ff = -(r[np.ix_(ifx, im)] @ rel[mob].ravel() + r[np.ix_(ifx, ifx)] @ rel[self.fixed].ravel())
+            ff = -(_block(r, ifx, im) @ rel[mob].ravel()
+                   + _block(r, ifx, ifx) @ rel[self.fixed].ravel())
             forces[np.ix_(np.flatnonzero(self.fixed), comps)] = ff.reshape(-1, nc)
         return forces
 
@@ -328,8 +328,54 @@ def solve_terminal_velocities(positions, cell, fixed, settings, *, flow=0.0, gra
                                           fixed_velocity, far_inverse)
 
 
-def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, fixed_velocity,
-                               far_inverse):
+@dataclass
+class _LinearSystem:
+    """``R_MM x = rhs`` for the mobile spheres' velocities relative to the flow."""
+
+    r: np.ndarray
+    r_mm: np.ndarray
+    rhs: np.ndarray
+    comps: tuple
+    fixed: np.ndarray
+    uf: np.ndarray
+    flow: float
+
+    def solution(self, rel):
+        """Pack ``x`` (shape ``(nc N_M,)``) into a :class:`HydroSolution`."""
+        comps, fixed, nc = self.comps, self.fixed, len(self.comps)
+        rel_m = np.array(rel, float).reshape(-1, nc)
+        rel_m[:, comps.index(2)] += self.flow
+        v = np.zeros((fixed.size, 3))
+        v[np.ix_(np.flatnonzero(~fixed), comps)] = rel_m
+        v[fixed] = self.uf
+        if not np.isfinite(v).all():
+            bad = np.flatnonzero(~np.isfinite(v).all(axis=1))
+            raise FloatingPointError(
+                f"terminal velocities are not finite for spheres {bad[:10].tolist()}")
+        return HydroSolution(v, comps, self.r, fixed, self.flow, self.r_mm)
+
+
+def _rows(mask, nc):
+    """Rows of the spheres in ``mask`` in an interleaved ``nc``-component vector.
+
+    A ``slice`` when those spheres are consecutive (scenes list the distributor first),
+    so that blocks of ``R`` are views rather than gathered copies.
+    """
+    where = np.flatnonzero(mask)
+    if where.size and where[-1] - where[0] + 1 == where.size:
+        return slice(int(where[0]) * nc, (int(where[-1]) + 1) * nc)
+    return (where[:, None] * nc + np.arange(nc)).ravel()
+
+
+def _block(r, rows, cols):
+    if isinstance(rows, slice) and isinstance(cols, slice):
+        return r[rows, cols]
+    rows = np.arange(r.shape[0])[rows] if isinstance(rows, slice) else rows
+    cols = np.arange(r.shape[1])[cols] if isinstance(cols, slice) else cols
+    return r[np.ix_(rows, cols)]
+
+
+def _linear_system(positions, cell, fixed, settings, flow, gravity, fixed_velocity, far_inverse):
     if not np.isfinite(flow) or not np.isfinite(gravity):
         raise ValueError(f"flow and gravity must be finite, got {flow!r}, {gravity!r}")
     n = positions.shape[0]
@@ -340,9 +386,7 @@ def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, 
     comps = _components(positions, settings.planar)
     nc = len(comps)
     r = assemble_resistance(positions, cell, settings, comps, far_inverse)
-    idx = np.arange(n * nc).reshape(n, nc)
-    im = idx[mob].ravel()
-    ifx = idx[fixed].ravel()
+    im, ifx = _rows(mob, nc), _rows(fixed, nc)
     zc = comps.index(2)
 
     uf = np.zeros((int(fixed.sum()), 3))
@@ -353,64 +397,99 @@ def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, 
     rhs = np.zeros((int(mob.sum()), nc))
     rhs[:, zc] = gravity
     rhs = rhs.ravel()
-    if ifx.size:
-        rhs -= r[np.ix_(im, ifx)] @ rel_f.ravel()
-    r_mm = r[np.ix_(im, im)] if ifx.size else r
+    if fixed.any():
+        rhs -= _block(r, im, ifx) @ rel_f.ravel()
+    r_mm = _block(r, im, im) if fixed.any() else r
+    return _LinearSystem(r, r_mm, rhs, comps, fixed, uf, float(flow))
+
+
+def _factor_mm(r_mm):
     try:
-        factor = sla.cho_factor(r_mm, lower=False, check_finite=False)
+        return cholesky_factor(r_mm)
     except np.linalg.LinAlgError as exc:
         raise np.linalg.LinAlgError(
             "the mobile-sphere resistance R_MM is not positive definite") from exc
-    rel_m = sla.cho_solve(factor, rhs, check_finite=False).reshape(-1, nc)
-    rel_m[:, zc] += flow
-    v = np.zeros((n, 3))
-    v[np.ix_(np.flatnonzero(mob), comps)] = rel_m
-    v[fixed] = uf
-    if not np.isfinite(v).all():
-        raise FloatingPointError("terminal velocities are not finite")
-    return HydroSolution(v, comps, r, fixed, float(flow), r_mm)
+
+
+def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, fixed_velocity,
+                               far_inverse):
+    system = _linear_system(positions, cell, fixed, settings, flow, gravity, fixed_velocity,
+                            far_inverse)
+    return system.solution(cholesky_solve(_factor_mm(system.r_mm), system.rhs))
+
+
+LINEAR_SOLVERS = ("direct", "cg")
 
 
 class TerminalVelocitySolver:
-    """Terminal-velocity solves along a trajectory, reusing the far field while it is valid.
+    """Terminal-velocity solves along a trajectory, reusing what is still valid.
 
-    The far field ``M^inf`` changes slowly (on the scale of the inter-sphere distance)
-    while the lubrication changes fast (on the scale of the gaps).  ``(M^inf)^-1`` is
-    therefore rebuilt only when some sphere has moved more than ``refresh`` [a] since the
-    last build (the paper's model at ``refresh = 0``, the default: rebuilt every call);
-    ``R_lub`` is assembled at every call.  The error this causes in ``V`` is measured
-    against ``refresh`` in ``benchmarks/bench_performance.py``.
+    Two reuses, each behind its own knob (errors measured in
+    ``benchmarks/bench_performance.py``):
+
+    * **Far field.**  ``M^inf`` changes slowly (on the scale of the inter-sphere distance)
+      while the lubrication changes fast (on the scale of the gaps).  ``(M^inf)^-1`` is
+      rebuilt only when some sphere has moved more than ``refresh`` [a] since the last
+      build (``refresh = 0``, the default, is the paper's model: rebuilt every call);
+      ``R_lub`` is assembled at every call.
+    * **Factorization** (``linear_solver="cg"``).  ``R_MM`` is factorized only now and
+      then; in between, ``R_MM x = b`` is solved by conjugate gradients preconditioned
+      with the last factor and started from the last solution
+      (:func:`~ase_fluidbed.hydro.iterative.preconditioned_cg`), to the relative residual
+      ``cg_tol``.  A solve that needs more than ``cg_refactor`` iterations triggers a fresh
+      factorization for the next call; one that does not converge in ``cg_maxiter``
+      iterations is redone directly.  ``"direct"`` factorizes at every call.
 
     Parameters
     ----------
     settings : HydroSettings
     refresh : float
         Largest displacement [a] of any sphere before ``M^inf`` is rebuilt.
+    linear_solver : "direct" | "cg"
+    cg_tol : float
+        Relative residual ``||b - R_MM x|| / ||b||`` at which CG stops.
+    cg_refactor : int
+        CG iterations above which the preconditioner is refactorized.
+    cg_maxiter : int
+        CG iterations after which the solve falls back to a fresh factorization.
 
     Attributes
     ----------
-    builds, solves : int
-        Far-field builds and solves so far.
+    builds, solves, factorizations, cg_iterations : int
+        Far-field builds, solves, Cholesky factorizations of ``R_MM`` and CG iterations so far.
     """
 
-    def __init__(self, settings, refresh=0.0):
+    def __init__(self, settings, refresh=0.0, *, linear_solver="direct", cg_tol=1e-8,
+                 cg_refactor=12, cg_maxiter=60):
         if not (np.isfinite(refresh) and refresh >= 0):
             raise ValueError(f"far-field refresh distance must be >= 0 [a], got {refresh!r}")
+        if linear_solver not in LINEAR_SOLVERS:
+            raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
+        if not (np.isfinite(cg_tol) and 0 < cg_tol < 1):
+            raise ValueError(f"cg_tol must be in (0, 1), got {cg_tol!r}")
+        if not (int(cg_maxiter) >= 1 and 0 <= int(cg_refactor) <= int(cg_maxiter)):
+            raise ValueError(f"need 0 <= cg_refactor <= cg_maxiter and cg_maxiter >= 1, got "
+                             f"{cg_refactor!r}, {cg_maxiter!r}")
         self.settings = settings
         self.refresh = float(refresh)
+        self.linear_solver = linear_solver
+        self.cg_tol = float(cg_tol)
+        self.cg_refactor = int(cg_refactor)
+        self.cg_maxiter = int(cg_maxiter)
         self.builds = 0
         self.solves = 0
-        self._ref = None
-        self._key = None
-        self._far_inverse = None
+        self.factorizations = 0
+        self.cg_iterations = 0
+        self.reset()
 
     def reset(self):
-        """Forget the cached far field."""
+        """Forget the cached far field and factorization."""
         self._ref = self._key = self._far_inverse = None
+        self._factor = self._factor_key = self._last_x = None
 
     def solve(self, positions, cell, fixed, *, flow=0.0, gravity=-1.0, fixed_velocity=None,
               check=True):
-        """Like :func:`solve_terminal_velocities`, with far-field reuse.
+        """Like :func:`solve_terminal_velocities`, with far-field and factor reuse.
 
         Runs under the thread policy of :mod:`ase_fluidbed.threads`.
         """
@@ -436,9 +515,31 @@ class TerminalVelocitySolver:
             self._key = key
             self.builds += 1
         self.solves += 1
-        return solve_terminal_velocities(positions, cell, fixed, self.settings, flow=flow,
-                                         gravity=gravity, fixed_velocity=fixed_velocity,
-                                         check=False, far_inverse=self._far_inverse)
+        system = _linear_system(positions, cell, fixed, self.settings, flow, gravity,
+                                fixed_velocity, self._far_inverse)
+        if self.linear_solver == "direct":
+            return system.solution(cholesky_solve(self._factorize(system), system.rhs))
+        mask_key = (key, np.packbits(system.fixed).tobytes())
+        if self._factor is None or self._factor_key != mask_key:
+            self._factor_key = mask_key
+            self._last_x = None
+            x = cholesky_solve(self._factorize(system), system.rhs)
+        else:
+            x, its, ok = preconditioned_cg(system.r_mm, system.rhs, self._factor,
+                                           x0=self._last_x, rtol=self.cg_tol,
+                                           maxiter=self.cg_maxiter)
+            self.cg_iterations += its
+            if not ok:
+                x = cholesky_solve(self._factorize(system), system.rhs)
+            elif its > self.cg_refactor:
+                self._factor = None  # refactorize at the next call
+        self._last_x = x
+        return system.solution(x)
+
+    def _factorize(self, system):
+        self.factorizations += 1
+        self._factor = _factor_mm(system.r_mm)
+        return self._factor
 
 
 def terminal_velocities(positions, cell, fixed, *, flow=0.0, tol=1e-10, lubrication=True,

@@ -148,6 +148,38 @@ class _Layout:
         self.ours = ours
 
 
+def _time_series(f, g):
+    out = [g[k] for k in ("position/value", "position/step", "position/time", "velocity/value",
+                          "terminal_velocity/value", "box/edges/value") if k in g]
+    if "observables" in f:
+        out += [f["observables"][k]["value"] for k in f["observables"]
+                if "value" in f["observables"][k]]
+    return out
+
+
+def _readable_frames(f, g, n_frames, max_chunks=64):
+    """Frames ``[0, n)`` whose chunks all decompress, checking from the end.
+
+    A SIGKILL that lands inside a flush can leave the chunk index on disk pointing at a
+    chunk whose bytes were never written (HDF5 may evict metadata before raw data).  Only
+    the chunks of the last flush block are at risk, so the tail is read back chunk by
+    chunk and the frame count cut before the first chunk that fails; the append path
+    then truncates the file there.
+    """
+    for ds in _time_series(f, g):
+        c = ds.chunks[0] if ds.chunks else max(n_frames, 1)
+        for _ in range(max_chunks):
+            if n_frames == 0:
+                break
+            start = ((n_frames - 1) // c) * c
+            try:
+                ds[start:n_frames]
+                break
+            except OSError:
+                n_frames = start
+    return n_frames
+
+
 def _inspect(f, path, *, for_append=False):
     """Validate the structure of an open file; raise ValueError saying what is wrong."""
     if "particles" not in f or len(f["particles"]) == 0:
@@ -197,6 +229,7 @@ def _inspect(f, path, *, for_append=False):
             raise ValueError(f"{path}: {g.name}/{k} has shape {g[k].shape}, expected "
                              f"({n_atoms},)")
     n_frames = min(series.values())
+    n_frames = _readable_frames(f, g, n_frames)
     periodic = "box" in g and "edges" in g["box"]
     fixed = np.asarray(g["fixed"][()], bool) if "fixed" in g else np.zeros(n_atoms, bool)
     radius = np.asarray(g["radius"][()], float) if "radius" in g else np.ones(n_atoms)
@@ -286,9 +319,10 @@ class H5MDWriter:
                               "other handles on it first (an MDAnalysis Universe keeps "
                               "its file open until u.trajectory.close())") from exc
             self._n_written = lay.n_frames
-            if len(set(lay.lengths.values())) > 1:
+            if lay.n_frames < max(lay.lengths.values()):
                 warnings.warn(f"{self.path}: time series of unequal length {lay.lengths} "
-                              f"(killed during a flush?); truncating all to {lay.n_frames} "
+                              f"or unreadable final chunks (killed during a flush?); truncating all "
+                              f"to {lay.n_frames} "
                               "frames before appending", RuntimeWarning, stacklevel=2)
             self._bind_datasets()
             self._resize(lay.n_frames)
@@ -616,8 +650,9 @@ def read_h5md(path, index=-1):
     """
     with _open_for_read(path) as f:
         lay = _inspect(f, os.fspath(path))
-        if len(set(lay.lengths.values())) > 1:
-            warnings.warn(f"{path}: time series of unequal length {lay.lengths}; reading "
+        if lay.n_frames < max(lay.lengths.values()):
+            warnings.warn(f"{path}: time series of unequal length {lay.lengths} or unreadable "
+                          f"final chunks (killed during a flush?); reading "
                           f"the first {lay.n_frames} frames", RuntimeWarning, stacklevel=2)
         if lay.n_frames == 0:
             raise ValueError(f"{path}: holds no frame")

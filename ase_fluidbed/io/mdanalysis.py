@@ -156,6 +156,11 @@ def h5md_to_universe(path):
         lay = _inspect(f, path)
         if lay.n_frames == 0:
             raise ValueError(f"{path}: holds no frame")
+        if lay.n_frames < max(lay.lengths.values()):
+            raise ValueError(
+                f"{path}: only the first {lay.n_frames} frames are readable (the writer was "
+                f"killed during a flush); `ase_fluidbed.io.truncate_h5md(path, "
+                f"{lay.n_frames})` drops the rest (resuming the run does it too)")
         if GROUP not in f:
             raise ValueError(f"{path}: MDAnalysis needs the particle group /{GROUP} to "
                              "build a topology-free Universe")
