@@ -6,8 +6,6 @@ lengths in sphere radii a, velocities in the single-sphere settling speed U0, ti
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -15,38 +13,126 @@ from pathlib import Path
 import numpy as np
 
 
-def _add_model_arguments(p):
-    g = p.add_argument_group("model (paper eqs. 1-2)")
-    g.add_argument("--flow", type=float, default=0.3,
-                   help="fluid flow rate u_inf along +z [U0] (paper: 0.05 ... 0.8; default 0.3)")
-    g.add_argument("--stokes", type=float, default=10.0,
-                   help="effective Stokes number St, the velocity relaxation time [a/U0] "
-                        "(paper: 0.1 ... 100; default 10)")
-    h = p.add_argument_group("hydrodynamics knobs (appendix A, B)")
-    h.add_argument("--tol", type=float, default=1e-6,
+_HYDRO_DEFAULTS = dict(tol=1e-6, lub_cutoff=4.0, min_gap=1e-6, far_field_refresh=0.0,
+                       linear_solver="direct")
+
+
+def _add_model_arguments(p, point=True, hydro_defaults=True):
+    if point:
+        g = p.add_argument_group("model (paper eqs. 1-2)")
+        g.add_argument("--flow", type=float, default=0.3,
+                       help="fluid flow rate u_inf along +z [U0] (paper: 0.05 ... 0.8; "
+                            "default 0.3)")
+        g.add_argument("--stokes", type=float, default=10.0,
+                       help="effective Stokes number St, the velocity relaxation time [a/U0] "
+                            "(paper: 0.1 ... 100; default 10)")
+    d = _HYDRO_DEFAULTS if hydro_defaults else dict.fromkeys(_HYDRO_DEFAULTS)
+    extra = "" if hydro_defaults else " (default: the sweep's recommended setting)"
+    h = p.add_argument_group("hydrodynamics knobs (appendix A, B)" + extra)
+    h.add_argument("--tol", type=float, default=d["tol"],
                    help="Ewald accuracy of the periodic far field M_inf (Beenakker 1986) "
                         "[1/(6 pi mu a)]; default 1e-6")
-    h.add_argument("--lub-cutoff", type=float, default=4.0,
+    h.add_argument("--lub-cutoff", type=float, default=d["lub_cutoff"],
                    help="centre distance [a] below which pairs get lubrication "
                         "R_lub = R_2B - (M_2B)^-1 (Jeffrey & Onishi 1984); default 4")
-    h.add_argument("--min-gap", type=float, default=1e-6,
+    h.add_argument("--min-gap", type=float, default=d["min_gap"],
                    help="smallest gap [a] in the two-body functions: the paper's "
                         "appendix B cut-off length; default 1e-6")
     h.add_argument("--no-lubrication", action="store_true",
                    help="far field only: R = (M_inf)^-1")
+    h.add_argument("--far-field-refresh", type=float, default=d["far_field_refresh"],
+                   help="rebuild M_inf only after a sphere moved this far [a] (0 = every "
+                        "step, the paper's model; 0.05 is the measured recommendation, "
+                        "benchmarks/bench_performance.py)")
+    h.add_argument("--linear-solver", choices=("direct", "cg"), default=d["linear_solver"],
+                   help="R_MM solve: a Cholesky factorization every step, or conjugate "
+                        "gradients preconditioned with the last factorization")
     s = p.add_argument_group("scene")
     s.add_argument("--scene", default="paper_bed",
                    help="scene name; 'paper_bed' = 256 mobile + 10 fixed spheres, cell "
                         "(34, 2, 100), settled at u_inf = 0 (paper Sec. II)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the initial bed (default 0)")
+    if point:
+        s.add_argument("--seed", type=int, default=0, help="seed of the initial bed (default 0)")
+
+
+def _knobs(args):
+    return dict(tol=args.tol, lubrication=not args.no_lubrication, lub_cutoff=args.lub_cutoff,
+                min_gap=args.min_gap, far_field_refresh=args.far_field_refresh,
+                linear_solver=args.linear_solver)
+
+
+def _cmd_sweep(args):
+    from .sweep import FULL_RUN, QUICK_POINTS, QUICK_RUN, grid, run_sweep
+
+    run = dict(QUICK_RUN if args.grid == "quick" else FULL_RUN)
+    for key in ("total_time", "dt", "sample_interval"):
+        if getattr(args, key) is not None:
+            run[key] = getattr(args, key)
+    if args.flows or args.stokes_values:
+        from .sweep import PAPER_FLOWS, PAPER_STOKES
+
+        points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, args.seeds)
+    elif args.grid == "quick":
+        points = [(u, st, sd) for u, st in QUICK_POINTS for sd in args.seeds]
+    else:
+        points = None
+    from .sweep import RECOMMENDED_KNOBS
+
+    knobs = dict(RECOMMENDED_KNOBS)
+    knobs.update({k: v for k, v in _knobs(args).items() if v is not None})
+    if knobs.get("lubrication", True):
+        knobs.pop("lubrication", None)
+    if args.scene != "paper_bed":
+        knobs["scene"] = args.scene
+    if points is None:
+        from .sweep import PAPER_FLOWS, PAPER_STOKES
+
+        points = grid(PAPER_FLOWS, PAPER_STOKES, args.seeds)
+    print(f"{len(points)} points x {run['total_time']:g} a/U0 -> {args.out} (knobs {knobs})")
+    res = run_sweep(None, None, out_dir=args.out, points=points, n_workers=args.workers,
+                    scheduler=args.scheduler, retries=args.retries, force=args.force,
+                    knobs=knobs, summarize_kwargs={"msd": not args.no_msd}, **run)
+    print(f"{res.computed} computed, {res.skipped} skipped, {res.failed} failed -> {res.table}")
+    if args.report:
+        from .report import write_report
+
+        print(write_report(args.out))
+    return 0 if res.failed == 0 else 1
+
+
+def _cmd_analyse(args):
+    from .analysis import summarize_run
+    from .sweep import write_json_atomic
+
+    s = summarize_run(args.trajectory, args.flow, args.stokes, msd=not args.no_msd,
+                      window=None if args.window is None else tuple(args.window))
+    out = Path(args.out) if args.out else Path(args.trajectory).with_name("summary.json")
+    write_json_atomic(out, s)
+    rows = [("E_mean", "E_err", "U0^2"), ("H_mean", "H_err", "a"), ("V_H", None, "a^2"),
+            ("D_p", "D_p_err", "a U0"), ("mu_e", "mu_e_err", "1/a"),
+            ("c4c2", "c4c2_err", ""), ("time_window", None, "a/U0")]
+    print(f"u_inf = {args.flow:g}, St = {args.stokes:g}: phase {s.get('phase')}")
+    for key, err, unit in rows:
+        v = s.get(key)
+        e = s.get(err) if err else None
+        text = "n/a" if v is None else (f"{v:.5g}" + (f" +- {e:.2g}" if e is not None else ""))
+        print(f"  {key:12s} {text} {unit}")
+    print(f"summary: {out}")
+    return 0
+
+
+def _cmd_report(args):
+    from .report import write_report
+
+    print(write_report(args.results, figures=not args.no_figures))
+    return 0
 
 
 def _cmd_run(args):
     from .io import read_h5md, read_h5md_observables, write_extxyz
     from .runner import RunInterrupted, simulate_point
 
-    knobs = dict(tol=args.tol, lubrication=not args.no_lubrication, lub_cutoff=args.lub_cutoff,
-                 min_gap=args.min_gap, far_field_refresh=args.far_field_refresh)
+    knobs = _knobs(args)
     out = Path(args.out)
     try:
         res = simulate_point(args.flow, args.stokes, seed=args.seed, total_time=args.time,
@@ -131,11 +217,56 @@ def build_parser():
                    help="time between checkpoints [a/U0]")
     r.add_argument("--resume", action="store_true",
                    help="continue from OUT/checkpoint.npz (after Ctrl-C, SIGTERM or a crash)")
-    r.add_argument("--far-field-refresh", type=float, default=0.0,
-                   help="rebuild M_inf only after a sphere moved this far [a] "
-                        "(0 = every step, the paper's model)")
     r.add_argument("--out", default="runs/point", help="output folder")
     r.set_defaults(func=_cmd_run)
+    w = sub.add_parser("sweep", help="run a grid of (u_inf, St, seed) points on Dask",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                       description="Each point writes its trajectory and summary atomically "
+                                   "under OUT/points/; a rerun skips finished points, a failed "
+                                   "or killed worker's point is retried; OUT/summary.csv is "
+                                   "the results table.")
+    _add_model_arguments(w, point=False, hydro_defaults=False)
+    w.add_argument("--grid", choices=("quick", "full"), default="quick",
+                   help="quick: 16 points on the lines of the paper's figures; full: the "
+                        "paper's 8 x 9 grid")
+    w.add_argument("--flows", type=float, nargs="+", default=None,
+                   help="explicit u_inf values [U0] (with --stokes-values: their product)")
+    w.add_argument("--stokes-values", type=float, nargs="+", default=None,
+                   help="explicit St values")
+    w.add_argument("--seeds", type=int, nargs="+", default=[0], help="bed seeds")
+    w.add_argument("--total-time", type=float, default=None,
+                   help="run length per point [a/U0] (quick 2000, full 5000)")
+    w.add_argument("--dt", type=float, default=None, help="time step [a/U0] (0.05)")
+    w.add_argument("--sample-interval", type=float, default=None,
+                   help="time between stored frames [a/U0] (1.0)")
+    w.add_argument("--workers", type=int, default=2, help="local Dask workers")
+    w.add_argument("--scheduler", default=None,
+                   help="Dask scheduler address (tcp://host:8786) of your cluster; 'sync' "
+                        "runs in this process")
+    w.add_argument("--retries", type=int, default=2, help="retries of a failed point")
+    w.add_argument("--force", action="store_true", help="recompute finished points")
+    w.add_argument("--no-msd", action="store_true", help="skip the EinsteinMSD cross-check")
+    w.add_argument("--report", action="store_true", help="then write fits, figures, report")
+    w.add_argument("--out", default="results/paper_quick", help="sweep folder")
+    w.set_defaults(func=_cmd_sweep)
+    a = sub.add_parser("analyse", aliases=["analyze"],
+                       help="observables with errors of one trajectory (paper Sec. III)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    a.add_argument("trajectory", help="H5MD trajectory (ase-fluidbed run / sweep output)")
+    a.add_argument("--flow", type=float, required=True, help="u_inf of the run [U0]")
+    a.add_argument("--stokes", type=float, required=True, help="St of the run")
+    a.add_argument("--window", type=float, nargs=2, default=None, metavar=("T0", "T1"),
+                   help="explicit averaging window Delta T [a/U0] (default: after the "
+                        "minimum that follows the first peak of E(t))")
+    a.add_argument("--no-msd", action="store_true", help="skip the EinsteinMSD cross-check")
+    a.add_argument("--out", default=None, help="summary JSON (default: next to the trajectory)")
+    a.set_defaults(func=_cmd_analyse)
+    rp = sub.add_parser("report", help="fits, the paper's figures and report.md of a sweep",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    rp.add_argument("results", nargs="?", default="results/paper_quick",
+                    help="sweep folder with summary.csv")
+    rp.add_argument("--no-figures", action="store_true", help="fits and table only")
+    rp.set_defaults(func=_cmd_report)
     v = sub.add_parser("velocities", help="print terminal velocities of the scene (eq. 2)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _add_model_arguments(v)

@@ -62,8 +62,12 @@ class EffectiveStokesDynamics(MolecularDynamics):
         stokes = float(stokes)
         if not (np.isfinite(timestep) and timestep > 0):
             raise ValueError(f"timestep must be a positive number [a/U0], got {timestep!r}")
+        if stokes == np.inf:
+            raise ValueError("stokes (St) must be finite: St = inf is ballistic motion that "
+                             "never relaxes to the terminal velocity, outside the model of "
+                             "paper eq. (1); use a large finite St (e.g. 1e6)")
         if not (np.isfinite(stokes) and stokes >= 0):
-            raise ValueError(f"stokes (St) must be >= 0 [a/U0], got {stokes!r}")
+            raise ValueError(f"stokes (St) must be >= 0 and finite [a/U0], got {stokes!r}")
         if atoms.calc is None:
             raise ValueError("atoms has no calculator: attach a StokesianCalculator first")
         # Attributes before super().__init__(), which may already call into them.
@@ -90,7 +94,7 @@ class EffectiveStokesDynamics(MolecularDynamics):
     def step(self):
         t0 = time.perf_counter()
         atoms = self.atoms
-        v = atoms.calc.get_property("terminal_velocities", atoms)
+        v = self._hydrodynamics(lambda: atoms.calc.get_property("terminal_velocities", atoms))
         t1 = time.perf_counter()
         fixed = fixed_mask(atoms)
         u = atoms.get_velocities()
@@ -113,6 +117,16 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self.last_step = dict(collisions=int(res.n_collisions), max_overlap=float(res.max_overlap),
                               capped=bool(res.capped), seconds_hydro=t1 - t0,
                               seconds_collisions=t2 - t1, seconds_total=t3 - t0)
+
+    def _hydrodynamics(self, call):
+        # A non-finite solve is reported with where it happened (the calculator only knows
+        # the spheres); the atoms still hold the last finite state for a checkpoint.
+        try:
+            return call()
+        except FloatingPointError as exc:
+            raise FloatingPointError(
+                f"hydrodynamic solve at step {self.nsteps} (t = {self.get_time():g} a/U0): "
+                f"{exc}") from exc
 
     def _check_step_length(self, u, v, fixed):
         # A sphere that crosses half a periodic length in one step makes every minimum-image
@@ -145,7 +159,7 @@ class EffectiveStokesDynamics(MolecularDynamics):
         # solve is timed here and booked to the step just finished.
         self._stamp_time()
         t0 = time.perf_counter()
-        self.atoms.get_forces()
+        self._hydrodynamics(self.atoms.get_forces)
         dt = time.perf_counter() - t0
         self.last_step["seconds_hydro"] += dt
         self.last_step["seconds_total"] += dt

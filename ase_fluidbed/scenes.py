@@ -109,15 +109,39 @@ def relax_overlaps(positions, cell=None, fixed=None, *, contact=2.0, max_iter=10
     -------
     ndarray, shape (N, 3)
         Relaxed positions [a].
+
+    Raises
+    ------
+    ValueError
+        Two fixed spheres overlap (they are never moved), or a pair overlaps through two
+        periodic images at once (a cell side below two diameters), which projection cannot
+        undo.
+    RuntimeError
+        No overlap-free state within ``max_iter`` sweeps (a jammed packing).
     """
     from .collisions import find_overlaps
 
     pos = np.array(positions, float)
     fixed = np.zeros(len(pos), bool) if fixed is None else np.asarray(fixed, bool)
+    pairs, overlap = find_overlaps(pos, cell, contact=contact, tol=tol)
+    for (i, j), ov in zip(pairs, overlap):
+        if fixed[i] and fixed[j]:
+            raise ValueError(f"fixed spheres {i} and {j} overlap by {ov:.3g} a: fixed spheres "
+                             "are never moved, so relax_overlaps cannot separate them; move "
+                             "one of them (the distributor is part of the scene's input)")
     for _ in range(max_iter):
         pairs, overlap = find_overlaps(pos, cell, contact=contact, tol=tol)
         if len(pairs) == 0:
             return pos
+        seen = set()
+        for i, j in pairs:
+            key = (min(i, j), max(i, j))
+            if key in seen:
+                raise ValueError(
+                    f"spheres {key[0]} and {key[1]} overlap through two periodic images at "
+                    f"once (a cell side shorter than two diameters, {2 * contact:g} a): "
+                    "pushing them apart along one image pushes them into the other")
+            seen.add(key)
         for (i, j), ov in zip(pairs, overlap):
             d = pos[i] - pos[j]
             if cell is not None:
@@ -135,7 +159,12 @@ def relax_overlaps(positions, cell=None, fixed=None, *, contact=2.0, max_iter=10
             else:
                 pos[i] += 0.5 * push * n
                 pos[j] -= 0.5 * push * n
-    raise RuntimeError(f"relax_overlaps did not converge in {max_iter} sweeps")
+    pairs, overlap = find_overlaps(pos, cell, contact=contact, tol=tol)
+    worst = int(np.argmax(overlap))
+    raise RuntimeError(f"relax_overlaps did not converge in {max_iter} sweeps: {len(pairs)} "
+                       f"pairs still overlap, worst spheres {tuple(int(k) for k in pairs[worst])} "
+                       f"by {overlap[worst]:.3g} a (a jammed packing: too many spheres for "
+                       "the cell?)")
 
 
 def _key(**kw):

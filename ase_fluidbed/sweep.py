@@ -57,6 +57,23 @@ DEFAULT_OUT = os.path.join("results", "paper_quick")
 PAPER_FLOWS = (0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6, 0.8)
 PAPER_STOKES = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
 
+#: The quick grid: the lines of the paper's figures.  St = 10 against u_inf (Figs. 5, 10,
+#: 12: u_c, A_E, epsilon, epsilon'), u_inf = 0.3 against St (Figs. 6, 7, 11, 13, 14: V_H,
+#: the channel-bubble transition, C_H, D_H) and two more flows in the bubbling phase for
+#: C_H(u_inf).
+QUICK_POINTS = tuple(sorted({
+    *((u, 10.0) for u in (0.05, 0.1, 0.15, 0.2, 0.3, 0.45, 0.6)),
+    *((0.3, st) for st in (0.1, 1.0, 3.0, 10.0, 30.0, 100.0)),
+    *((u, st) for u in (0.2, 0.45) for st in (30.0, 100.0)),
+}))
+#: Run settings [a/U0] of the quick grid (16 points, ~1 hour on 2 cores) and the full grid.
+QUICK_RUN = dict(total_time=2000.0, dt=0.05, sample_interval=1.0)
+FULL_RUN = dict(total_time=5000.0, dt=0.05, sample_interval=1.0)
+#: The recommended setting of ``benchmarks/bench_performance.py``: the far field rebuilt
+#: after some sphere moved 0.05 a (velocity error <= 0.5 %, observables within 1 % of the
+#: reference), which halves the cost of a step of the paper's bed.
+RECOMMENDED_KNOBS = dict(tol=1e-6, far_field_refresh=0.05)
+
 
 def point_id(flow, stokes, seed):
     """Folder name of a point, e.g. ``u0.3_St10_seed0``."""

@@ -1,6 +1,6 @@
 """Reproduce Ichiki & Hayakawa's simulations: a sweep over (u_inf, St), then fits and report.
 
-    python examples/reproduce_paper.py --quick          # ~1 hour on 2 cores
+    python examples/reproduce_paper.py --quick          # ~1 hour on 2 cores (16 x 2000 a/U0)
     python examples/reproduce_paper.py                  # the paper's full grid (days)
     python examples/reproduce_paper.py --quick --scheduler tcp://host:8786   # your cluster
 
@@ -17,15 +17,10 @@ import argparse
 import sys
 
 from ase_fluidbed.report import write_report
-from ase_fluidbed.sweep import PAPER_FLOWS, PAPER_STOKES, run_sweep
+from ase_fluidbed.sweep import (FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN,
+                                RECOMMENDED_KNOBS, run_sweep)
 
-QUICK_POINTS = sorted({
-    *((u, 10.0) for u in (0.05, 0.1, 0.15, 0.2, 0.3, 0.45, 0.6)),
-    *((0.3, st) for st in (0.1, 1.0, 3.0, 10.0, 30.0, 100.0)),
-    *((u, st) for u in (0.2, 0.45) for st in (30.0, 100.0)),
-})
-QUICK_RUN = dict(total_time=400.0, dt=0.05, sample_interval=0.5)
-FULL_RUN = dict(total_time=2000.0, dt=0.05, sample_interval=0.5)
+KNOBS = RECOMMENDED_KNOBS
 
 
 def main(argv=None):
@@ -36,6 +31,9 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--total-time", type=float, default=None, help="override the run length [a/U0]")
     ap.add_argument("--out", default=None, help="results folder")
+    ap.add_argument("--far-field-refresh", type=float, default=KNOBS["far_field_refresh"],
+                    help="rebuild M_inf after a sphere moved this far [a] (0: every step, "
+                         "the paper's model)")
     args = ap.parse_args(argv)
     run = dict(QUICK_RUN if args.quick else FULL_RUN)
     if args.total_time:
@@ -45,9 +43,10 @@ def main(argv=None):
         points = [(u, st, seed) for (u, st) in QUICK_POINTS for seed in args.seeds]
     else:
         points = [(u, st, seed) for u in PAPER_FLOWS for st in PAPER_STOKES for seed in args.seeds]
-    print(f"{len(points)} points, {run['total_time']:g} a/U0 each -> {out}")
+    knobs = dict(KNOBS, far_field_refresh=args.far_field_refresh)
+    print(f"{len(points)} points, {run['total_time']:g} a/U0 each, knobs {knobs} -> {out}")
     res = run_sweep(None, None, out_dir=out, points=points, n_workers=args.workers,
-                    scheduler=args.scheduler, **run)
+                    scheduler=args.scheduler, knobs=knobs, **run)
     print(f"{res.computed} computed, {res.skipped} skipped, {res.failed} failed -> {res.table}")
     print(write_report(out))
     return 0 if res.failed == 0 else 1

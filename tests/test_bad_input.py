@@ -112,13 +112,17 @@ def test_documented_remedy_relax_overlaps_then_runs(tmp_path):
     assert res["steps"] == 2
 
 
-@pytest.mark.xfail(strict=True, reason="missing check: relax_overlaps spins 10000 sweeps and "
-                   "says 'did not converge' when two *fixed* spheres overlap (they cannot be "
-                   "moved); it should name the fixed pair at once")
 def test_relax_overlaps_names_overlapping_fixed_pair():
     pos = np.array([[5.0, 0, 1.0], [6.5, 0, 1.0], [9.0, 0, 5.0]])
     with pytest.raises(ValueError, match=r"fixed.*0.*1"):
         relax_overlaps(pos, CELL, [True, True, False])
+
+
+def test_relax_overlaps_refuses_pair_overlapping_through_two_images():
+    # Lx = 3 < 4: sphere 1 overlaps sphere 0 both at +1.5 and -1.5 along x
+    pos = np.array([[0.0, 0, 1.0], [1.5, 0, 1.0]])
+    with pytest.raises(ValueError, match=r"two periodic images"):
+        relax_overlaps(pos, (3.0, 2.0, 20.0), [False, False])
 
 
 
@@ -202,9 +206,6 @@ def test_skewed_cell_is_rejected():
         forces(atoms)
 
 
-@pytest.mark.xfail(strict=True, reason="missing check: an Ewald-only knob (far_field='ewald' / "
-                   "'table', xi) on a non-periodic scene silently falls back to free-space RPY "
-                   "(hydro/resistance.far_field_method)")
 @pytest.mark.parametrize("knob", [dict(far_field="ewald"), dict(far_field="table"), dict(xi=0.5)],
                          ids=["ewald", "table", "xi"])
 def test_ewald_knob_without_periodic_cell(knob):
@@ -332,8 +333,6 @@ def test_stokes_zero_is_the_documented_overdamped_limit():
     np.testing.assert_allclose(atoms.get_velocities(), [[0, 0, -1.0]], atol=1e-14)
 
 
-@pytest.mark.xfail(strict=True, reason="unclear error: St = inf (ballistic, supported by the "
-                   "collision kernel) is refused with 'must be >= 0, got inf'")
 def test_infinite_stokes_error_says_why():
     atoms = good_scene()
     atoms.calc = StokesianCalculator()

@@ -58,6 +58,13 @@ def table_spacing_for(tol):
 def far_field_method(cell, comps, settings):
     """Which far-field builder a scene uses: ``"free"``, ``"table"`` or ``"ewald"``."""
     if cell is None:
+        asked = [k for k, on in (("far_field=" + repr(settings.far_field),
+                                  settings.far_field != "auto"),
+                                 ("xi=" + repr(settings.xi), settings.xi is not None)) if on]
+        if asked:
+            raise ValueError(f"{', '.join(asked)} sets up the Ewald sum of a periodic cell, but "
+                             "this scene has no periodic cell (pbc False: free-space RPY); "
+                             "drop the knob or make the cell periodic")
         return "free"
     if settings.far_field == "ewald" or comps != (0, 2):
         return "ewald"
@@ -74,6 +81,8 @@ def far_field_method(cell, comps, settings):
 def _mobility(pos, cell, tol, xi, comps, settings=None):
     method = "ewald" if settings is None else far_field_method(cell, comps, settings)
     if cell is None:
+        if xi is not None:
+            raise ValueError("xi (the Ewald splitting) needs a periodic cell; this scene has none")
         return free_space_mobility(pos, components=comps)
     if method == "table":
         spacing = settings.table_spacing or table_spacing_for(settings.tol)

@@ -100,15 +100,12 @@ def test_nan_in_step_stops_run_with_step_spheres_and_checkpoint(tmp_path):
     assert rec["ok"]
 
 
-@pytest.mark.xfail(strict=True, reason="missing check: a non-finite terminal velocity from the "
-                   "hydrodynamics raises 'terminal velocities are not finite' without the step "
-                   "and the spheres involved (hydro/resistance.py solve_terminal_velocities)")
 def test_nan_from_hydrodynamics_names_step_and_spheres(tmp_path, monkeypatch):
     import ase_fluidbed.hydro.resistance as resistance
     from ase_fluidbed.io import read_checkpoint, read_h5md
     from ase_fluidbed.runner import simulate_point
 
-    real = resistance.sla.cho_solve
+    real = resistance.cholesky_solve
     calls = [0]
 
     def bad_solve(*args, **kwargs):
@@ -119,7 +116,7 @@ def test_nan_from_hydrodynamics_names_step_and_spheres(tmp_path, monkeypatch):
             x[2 * 5] = np.nan  # mobile unknowns of sphere 4 + 5 = 9 (4 fixed come first)
         return x
 
-    monkeypatch.setattr(resistance.sla, "cho_solve", bad_solve)
+    monkeypatch.setattr(resistance, "cholesky_solve", bad_solve)
     with pytest.raises(FloatingPointError) as err:
         simulate_point(0.6, 1.0, total_time=1.0, dt=0.1, sample_interval=0.1,
                        checkpoint_interval=0.5, out_dir=tmp_path, atoms=small_bed())

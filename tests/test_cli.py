@@ -1,0 +1,48 @@
+"""The ``ase-fluidbed`` subcommands chain: sweep -> analyse -> report (tiny runs)."""
+import json
+
+import pytest
+
+from ase_fluidbed.cli import build_parser, main
+
+
+def test_every_subcommand_has_help(capsys):
+    for cmd in ("run", "sweep", "analyse", "report", "velocities"):
+        with pytest.raises(SystemExit) as e:
+            main([cmd, "--help"])
+        assert e.value.code == 0
+        text = capsys.readouterr().out
+        assert "usage: ase-fluidbed " + cmd in text
+    sweep_help = build_parser()._subparsers._group_actions[0].choices["sweep"].format_help()
+    for word in ("--far-field-refresh", "--scheduler", "--grid", "Ewald", "lubrication"):
+        assert word in sweep_help
+
+
+def test_sweep_analyse_report_chain(tmp_path, capsys):
+    out = tmp_path / "sw"
+    rc = main(["sweep", "--flows", "0.3", "--stokes-values", "10", "--total-time", "2",
+               "--sample-interval", "0.25", "--scheduler", "sync", "--no-msd",
+               "--out", str(out)])
+    assert rc == 0
+    point = out / "points" / "u0.3_St10_seed0"
+    run = json.loads((point / "run.json").read_text())
+    assert run["settings"]["knobs"]["far_field_refresh"] == 0.05  # the recommended setting
+    assert "1 computed" in capsys.readouterr().out
+    # a rerun skips the finished point
+    assert main(["sweep", "--flows", "0.3", "--stokes-values", "10", "--total-time", "2",
+                 "--sample-interval", "0.25", "--scheduler", "sync", "--no-msd",
+                 "--out", str(out)]) == 0
+    assert "1 skipped" in capsys.readouterr().out
+    assert main(["analyse", str(point / "trajectory.h5md"), "--flow", "0.3", "--stokes", "10",
+                 "--no-msd", "--out", str(tmp_path / "a.json")]) == 0
+    text = capsys.readouterr().out
+    assert "E_mean" in text and "phase" in text
+    s = json.loads((tmp_path / "a.json").read_text())
+    assert s["E_mean"] > 0 and s["E_err"] >= 0
+    assert main(["report", str(out), "--no-figures"]) == 0
+    assert (out / "report.md").exists() and (out / "fits.json").exists()
+
+
+def test_analyse_missing_file_is_a_clear_error(tmp_path, capsys):
+    assert main(["analyse", str(tmp_path / "nope.h5md"), "--flow", "0.3", "--stokes", "1"]) == 2
+    assert "no such H5MD file" in capsys.readouterr().err
