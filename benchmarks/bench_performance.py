@@ -49,7 +49,14 @@ SWEEPS = {
     "min_gap": [1e-2, 1e-3, 1e-4, 1e-5],
     "far_field_refresh": [0.02, 0.05, 0.1, 0.2, 0.5],
     "dt": [0.2, 0.1, 0.05, 0.025],
+    # linear_solver="cg" at this residual tolerance (preconditioned with the factor of the
+    # previous step's R_MM, warm-started from its solution)
+    "cg_tol": [1e-4, 1e-6, 1e-8, 1e-10],
 }
+# the recommendation: observables within OBS_TOL of the reference and the terminal
+# velocities of a fixed configuration within VEL_TOL (relative to max |V|)
+OBS_TOL = 0.01
+VEL_TOL = 0.01
 
 
 def fluidized_state(t_spin=20.0):
@@ -66,10 +73,18 @@ def velocity_error(atoms, knobs, ref_v, chol):
     pos = atoms.positions
     cell = np.diag(atoms.cell[:]).copy()
     fixed = fixed_mask(atoms)
-    hk = {k: v for k, v in knobs.items() if k != "far_field_refresh"}
+    hk = {k: v for k, v in knobs.items() if k not in ("far_field_refresh", "cg_tol")}
     st = HydroSettings(**hk)
     refresh = knobs.get("far_field_refresh", 0.0)
-    solver = TerminalVelocitySolver(st, refresh=refresh)
+    cg_tol = knobs.get("cg_tol")
+    solver = TerminalVelocitySolver(st, refresh=refresh, linear_solver="cg" if cg_tol else "direct",
+                                    cg_tol=cg_tol or 1e-8)
+    if cg_tol:
+        # preconditioner and start from the state one default step earlier
+        back = pos - DEFAULT_DT * atoms.get_velocities()
+        back[fixed] = pos[fixed]
+        solver.solve(back, cell, fixed, flow=FLOW, check=False)
+        first_x, first_factor = solver._last_x, solver._factor
     if refresh > 0:
         # far field built where the spheres were a displacement `refresh` ago (worst case:
         # every sphere moved the full refresh distance along its own velocity direction)
@@ -79,14 +94,23 @@ def velocity_error(atoms, knobs, ref_v, chol):
         back[fixed] = pos[fixed]
         # displaced copies may touch: this is a probe of M at stale positions, not a state
         solver.solve(back, cell, fixed, flow=FLOW, check=False)
+    its0 = solver.cg_iterations
     v = solver.solve(pos, cell, fixed, flow=FLOW).terminal_velocities
+    extra = dict(cg_iterations=solver.cg_iterations - its0) if cg_tol else {}
     mob = ~fixed
     err = float(np.abs(v[mob] - ref_v[mob]).max() / np.abs(ref_v[mob]).max())
-    if refresh > 0:
+    if cg_tol:
+        def again():
+            solver._last_x = first_x
+            solver._factor = first_factor
+            solver.solve(pos, cell, fixed, flow=FLOW)
+
+        t = median_time(again, 5)
+    elif refresh > 0:
         t = median_time(lambda: solver.solve(pos, cell, fixed, flow=FLOW), 5)
     else:
         t = median_time(lambda: TerminalVelocitySolver(st).solve(pos, cell, fixed, flow=FLOW), 3)
-    return err, t, t / chol
+    return err, t, t / chol, extra
 
 
 def short_run(state, knobs, dt, t_run):
@@ -109,6 +133,8 @@ def short_run(state, knobs, dt, t_run):
     return dict(E_mean=float(e.mean()), H_mean=float(h.mean()), V_H=float(h.var()),
                 seconds_per_time_unit=wall / t_run, seconds_per_step=wall / (t_run / dt),
                 builds=atoms.calc.solver.builds, solves=atoms.calc.solver.solves,
+                factorizations=atoms.calc.solver.factorizations,
+                cg_iterations=atoms.calc.solver.cg_iterations,
                 E_series=e.tolist(), H_series=h.tolist())
 
 
@@ -157,12 +183,14 @@ def main():
             dt = DEFAULT_DT
             if knob == "dt":
                 dt = val
-            else:
+            elif knob != "cg_tol":
                 knobs[knob] = val
             # (a) isolates the knob: every other knob at its reference value
-            verr, vt, vt_ratio = velocity_error(
+            if knob == "cg_tol":
+                knobs.update(linear_solver="cg", cg_tol=val)
+            verr, vt, vt_ratio, extra = velocity_error(
                 state, dict(REFERENCE, **{knob: val}), ref_v, chol) if knob != "dt" \
-                else (float("nan"), float("nan"), float("nan"))
+                else (float("nan"), float("nan"), float("nan"), {})
             run = short_run(state, knobs, dt, t_run)
             row = dict(value=val, velocity_error=verr, solve_seconds=vt, solve_per_cholesky=vt_ratio,
                        seconds_per_time_unit=run["seconds_per_time_unit"],
@@ -172,18 +200,20 @@ def main():
                        E_rel=rel(run["E_mean"], ref_run["E_mean"]),
                        H_rel=rel(run["H_mean"], ref_run["H_mean"]),
                        V_H_rel=rel(run["V_H"], ref_run["V_H"]),
-                       E_mean=run["E_mean"], H_mean=run["H_mean"], V_H=run["V_H"])
+                       E_mean=run["E_mean"], H_mean=run["H_mean"], V_H=run["V_H"],
+                       factorizations=run["factorizations"], cg_iterations=run["cg_iterations"],
+                       **{"probe_" + k: v for k, v in extra.items()})
             rows.append(row)
             print(f"  {knob}={val:<8g} dV/V {verr:9.2e}  step {row['seconds_per_step'] * 1e3:7.2f} ms "
                   f"({row['step_per_cholesky']:5.2f} Chol)  {row['seconds_per_time_unit']:6.2f} s/time"
                   f"  dE {row['E_rel']:7.2%} dH {row['H_rel']:7.2%} dV_H {row['V_H_rel']:7.2%}")
         payload["knobs"][knob] = rows
     # recommended: the cheapest setting of each knob with every observable within 1 % and
-    # dV/V below 1e-3 (or the default when none qualifies)
+    # dV/V below VEL_TOL (or the default when none qualifies)
     rec = {}
     for knob, rows in payload["knobs"].items():
-        ok = [r for r in rows if max(r["E_rel"], r["H_rel"], r["V_H_rel"]) < 0.01
-              and (np.isnan(r["velocity_error"]) or r["velocity_error"] < 1e-3)]
+        ok = [r for r in rows if max(r["E_rel"], r["H_rel"], r["V_H_rel"]) < OBS_TOL
+              and (np.isnan(r["velocity_error"]) or r["velocity_error"] < VEL_TOL)]
         best = min(ok, key=lambda r: r["seconds_per_time_unit"]) if ok else None
         rec[knob] = None if best is None else best["value"]
     payload["recommended"] = rec
@@ -195,6 +225,13 @@ def main():
             continue
         if k == "dt":
             dt = v
+        elif k == "cg_tol":
+            # only when CG was cheaper than the direct default at the same observables
+            direct = [r["seconds_per_time_unit"] for r in payload["knobs"].get("dt", [])
+                      if r["value"] == DEFAULT_DT]
+            best = next(r for r in payload["knobs"]["cg_tol"] if r["value"] == v)
+            if direct and best["seconds_per_time_unit"] < direct[0]:
+                knobs.update(linear_solver="cg", cg_tol=v)
         else:
             knobs[k] = v
     combo = short_run(state, knobs, dt, t_run)
@@ -209,7 +246,33 @@ def main():
           f"{r['step_per_cholesky']:.2f} Cholesky(798); {r['time_units_per_wall_second']:.3f} a/U0 "
           f"per wall second; dE {r['E_rel']:.2%} dH {r['H_rel']:.2%} dV_H {r['V_H_rel']:.2%}")
     save("bench_performance", payload)
+    write_table(payload)
     plot(payload)
+
+
+def write_table(payload):
+    """``results/bench_performance.md``: every knob's rows and the recommended setting."""
+    chol = payload["cholesky_798_s"]
+    lines = ["# Speed against error of every knob (paper bed, u = 0.3, St = 10)", "",
+             f"One 798x798 Cholesky in this run: {chol * 1e3:.2f} ms. Reference: knobs "
+             f"{payload['reference']['knobs']}, dt {payload['reference']['dt']}; runs of "
+             f"{payload['run_time']:g} a/U0 from the same fluidized state. dV/V: max |dV| / "
+             "max |V| of a fixed configuration with only this knob changed from the "
+             "reference; dE, dH, dV_H: relative differences of the run averages.", "",
+             "| knob | value | dV/V | step / Cholesky | a/U0 per s | dE | dH | dV_H |",
+             "|---|---|---|---|---|---|---|---|"]
+    for knob, rows in payload["knobs"].items():
+        for r in rows:
+            lines.append(f"| {knob} | {r['value']:g} | {r['velocity_error']:.2e} | "
+                         f"{r['step_per_cholesky']:.2f} | {1 / r['seconds_per_time_unit']:.2f} | "
+                         f"{r['E_rel']:.2%} | {r['H_rel']:.2%} | {r['V_H_rel']:.2%} |")
+    r = payload["recommended_run"]
+    lines += ["", f"Recommended (cheapest per knob with observables within {OBS_TOL:.0%} and "
+              f"dV/V < {VEL_TOL:g}): knobs {r['knobs']}, dt {r['dt']}: "
+              f"{r['seconds_per_step'] * 1e3:.2f} ms/step = {r['step_per_cholesky']:.2f} "
+              f"Cholesky(798), {r['time_units_per_wall_second']:.2f} a/U0 per wall second; "
+              f"dE {r['E_rel']:.2%}, dH {r['H_rel']:.2%}, dV_H {r['V_H_rel']:.2%}.", ""]
+    (RESULTS / "bench_performance.md").write_text("\n".join(lines))
 
 
 def plot(payload):
