@@ -631,6 +631,13 @@ def make_figures(results_dir, table=None, fits=None, *, fmt="png", dpi=120):
         hit = find_point(table, flow, stokes, phase, rd) or \
             (find_point(table, flow, stokes, None, rd) if phase else None)
         if hit is None:
+            kept = figdir / f"{name}.{fmt}"
+            if kept.exists():
+                # trajectories are not kept with committed results: keep the figure drawn
+                # where they were
+                out[name] = {"path": os.path.relpath(kept, rd), "caption": FIGURES[name],
+                             "note": "kept from the run that had the trajectories"}
+                return
             out[name] = {"path": None, "caption": FIGURES[name],
                          "note": "not drawn: no trajectory available"
                                  + (f" in the {phase} phase" if phase else "")}

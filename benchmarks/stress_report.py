@@ -192,7 +192,7 @@ def markdown(report):
     if soak:
         m = soak["momentum"]
         L += ["", f"## Soak: paper bed, u∞ = {soak['flow']:g}, St = {soak['stokes']:g}, "
-              f"dt = {soak['dt']:g}, {soak['steps']} steps", "",
+              f"dt = {soak['dt']:g}, {soak['steps']} steps, knobs {soak.get('knobs', {})}", "",
               "| quantity | value |", "|---|---|",
               f"| error | {soak['error']} |",
               f"| wall time | {soak['seconds']:.0f} s |",
@@ -224,6 +224,9 @@ def main(argv=None):
     p.add_argument("--crash-time", type=float, default=4.0,
                    help="simulated time [a/U0] of each crashed CLI run (paper bed, dt 0.05)")
     p.add_argument("--soak-steps", type=int, default=0, help="steps of the paper-bed soak (0: none)")
+    p.add_argument("--soak-refresh", type=float, default=0.05,
+                   help="far_field_refresh [a] of the soak (default: the sweeps' recommended "
+                        "setting; 0: the paper's model)")
     p.add_argument("--out", default=str(RESULTS), help="folder of stress_report.{json,md}")
     args = p.parse_args(argv)
 
@@ -242,7 +245,8 @@ def main(argv=None):
     soak = None
     if args.soak_steps > 0:
         print(f"soak ({args.soak_steps} steps):")
-        soak = C.soak(args.soak_steps, progress=sys.stderr.isatty())
+        soak = C.soak(args.soak_steps, progress=sys.stderr.isatty(),
+                      knobs=dict(far_field_refresh=args.soak_refresh))
         print(f"  error={soak['error']} worst overlap={soak['worst_overlap']:.2e} "
               f"cost ratio={soak['cost_ratio']:.2f} momentum={soak['momentum']}")
     m = machine()

@@ -551,7 +551,8 @@ def recording_steps(sink):
         dynamics.advance_with_collisions = real
 
 
-def soak(steps, *, atoms=None, flow=0.3, stokes=10.0, dt=0.05, progress=False, warmup=5):
+def soak(steps, *, atoms=None, flow=0.3, stokes=10.0, dt=0.05, progress=False, warmup=5,
+         knobs=None):
     """Run ``steps`` steps (default scene: the paper's bed) and measure drift and growth.
 
     Returns a record with ``steps``, ``error``, ``seconds_per_step`` (median per decile
@@ -568,14 +569,15 @@ def soak(steps, *, atoms=None, flow=0.3, stokes=10.0, dt=0.05, progress=False, w
     atoms = paper_bed() if atoms is None else atoms
     cell = periodic_lengths(atoms)
     mobile = ~fixed_mask(atoms)
-    atoms.calc = StokesianCalculator(flow=flow)
+    atoms.calc = StokesianCalculator(flow=flow, **(knobs or {}))
     dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=stokes, overlap_tol=DOC_OVERLAP_TOL)
     rows = []
     wall = np.full(steps, np.nan)
     overlap = np.full(steps, np.nan)
     e = np.full(steps, np.nan)
     hh = np.full(steps, np.nan)
-    rec = dict(steps=0, error=None, flow=flow, stokes=stokes, dt=dt, n_spheres=len(atoms))
+    rec = dict(steps=0, error=None, flow=flow, stokes=stokes, dt=dt, n_spheres=len(atoms),
+               knobs=dict(knobs or {}))
     bar = None
     if progress:
         from tqdm import tqdm
