@@ -216,6 +216,26 @@ def ewald_parameters(cell, tol=1e-10, xi=None):
 # ----------------------------------------------------------------------------------
 
 @nb.njit(cache=True, inline="always")
+def real_space_pair(r2, xi, rc2):
+    """``(F, G / r^2)`` of one real-space image at squared distance ``r2`` (Beenakker eq. 6).
+
+    Zero beyond the cutoff ``sqrt(rc2)``; below contact (``r < 2``) the overlap
+    regularization of :mod:`.rpy` is added as the difference to the ``r >= 2`` form.
+    """
+    r = math.sqrt(r2)
+    f = 0.0
+    g = 0.0
+    if r2 < rc2:
+        f, g = real_space_fg(r, xi)
+    if r < 2.0:
+        fo, go = rpy_fg(r)
+        fr, gr = rpy_fg_nonoverlap(r)
+        f += fo - fr
+        g += go - gr
+    return f, g / r2
+
+
+@nb.njit(cache=True, inline="always")
 def _accumulate_pair(acc, rx, ry, rz, i_eq_j, lengths, xi, rc2, comps):
     """Sum real-space Ewald terms (and overlap corrections) over the images of one pair."""
     reach2 = max(rc2, 4.0)
@@ -239,17 +259,7 @@ def _accumulate_pair(acc, rx, ry, rz, i_eq_j, lengths, xi, rc2, comps):
                     continue
                 if i_eq_j and n0 == 0 and n1 == 0 and n2 == 0:
                     continue
-                r = math.sqrt(r2)
-                f = 0.0
-                g = 0.0
-                if r2 < rc2:
-                    f, g = real_space_fg(r, xi)
-                if r < 2.0:
-                    fo, go = rpy_fg(r)
-                    fr, gr = rpy_fg_nonoverlap(r)
-                    f += fo - fr
-                    g += go - gr
-                g /= r2
+                f, g = real_space_pair(r2, xi, rc2)
                 for a in range(nc):
                     va = v[comps[a]]
                     acc[a, a] += f

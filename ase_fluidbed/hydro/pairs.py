@@ -14,6 +14,25 @@ import numpy as np
 
 
 @nb.njit(cache=True)
+def _append(ii, jj, rv, k, i, j, x, y, z):
+    if k == ii.size:
+        cap = 2 * ii.size
+        ii2 = np.empty(cap, np.int64)
+        jj2 = np.empty(cap, np.int64)
+        rv2 = np.empty((cap, 3))
+        ii2[:k] = ii[:k]
+        jj2[:k] = jj[:k]
+        rv2[:k] = rv[:k]
+        ii, jj, rv = ii2, jj2, rv2
+    ii[k] = i
+    jj[k] = j
+    rv[k, 0] = x
+    rv[k, 1] = y
+    rv[k, 2] = z
+    return ii, jj, rv
+
+
+@nb.njit(cache=True)
 def _pairs_within(pos, lengths, periodic, cutoff, include_self_images):
     n = pos.shape[0]
     cap = 16 * n + 16
@@ -53,41 +72,9 @@ def _pairs_within(pos, lengths, periodic, cutoff, include_self_images):
                         if i == j and (n0 < 0 or (n0 == 0 and (n1 < 0 or (n1 == 0 and n2 < 0)))):
                             # one of each +-n self-image pair; the caller doubles it
                             continue
-                        if k == cap:
-                            cap *= 2
-                            ii2 = np.empty(cap, np.int64)
-                            jj2 = np.empty(cap, np.int64)
-                            rv2 = np.empty((cap, 3))
-                            ii2[:k] = ii[:k]
-                            jj2[:k] = jj[:k]
-                            rv2[:k] = rv[:k]
-                            ii, jj, rv = ii2, jj2, rv2
-                        ii[k] = i
-                        jj[k] = j
-                        rv[k, 0] = x
-                        rv[k, 1] = y
-                        rv[k, 2] = z
+                        ii, jj, rv = _append(ii, jj, rv, k, i, j, x, y, z)
                         k += 1
     return ii[:k], jj[:k], rv[:k]
-
-
-@nb.njit(cache=True)
-def _append(ii, jj, rv, k, i, j, x, y, z):
-    if k == ii.size:
-        cap = 2 * ii.size
-        ii2 = np.empty(cap, np.int64)
-        jj2 = np.empty(cap, np.int64)
-        rv2 = np.empty((cap, 3))
-        ii2[:k] = ii[:k]
-        jj2[:k] = jj[:k]
-        rv2[:k] = rv[:k]
-        ii, jj, rv = ii2, jj2, rv2
-    ii[k] = i
-    jj[k] = j
-    rv[k, 0] = x
-    rv[k, 1] = y
-    rv[k, 2] = z
-    return ii, jj, rv
 
 
 @nb.njit(cache=True)

@@ -31,9 +31,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .ewald import _cutoffs, real_space_fg, reciprocal_weight, self_mobility
+from .ewald import _cutoffs, real_space_pair, reciprocal_weight, self_mobility
 from .pairs import pairs_within
-from .rpy import rpy_fg, rpy_fg_nonoverlap
 
 
 @dataclass(frozen=True)
@@ -202,17 +201,7 @@ def _real_space_matvec(ii, jj, rv, f, xi, rc2, selfm, out):
         i = ii[p]
         j = jj[p]
         r2 = rv[p, 0] ** 2 + rv[p, 1] ** 2 + rv[p, 2] ** 2
-        r = math.sqrt(r2)
-        fr = 0.0
-        gr = 0.0
-        if r2 < rc2:
-            fr, gr = real_space_fg(r, xi)
-        if r < 2.0:
-            fo, go = rpy_fg(r)
-            fn, gn = rpy_fg_nonoverlap(r)
-            fr += fo - fn
-            gr += go - gn
-        gr /= r2
+        fr, gr = real_space_pair(r2, xi, rc2)
         if i == j:
             # the images at +n L and -n L of the sphere itself
             dot = rv[p, 0] * f[i, 0] + rv[p, 1] * f[i, 1] + rv[p, 2] * f[i, 2]
