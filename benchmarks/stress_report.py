@@ -7,7 +7,7 @@ resistance matrix, steps run, crashes survived).
 
     python benchmarks/stress_report.py                      # quick: fast cases, 1 signal
     python benchmarks/stress_report.py --size full --soak-steps 2000 --fuzz-examples 200
-    python benchmarks/stress_report.py --soak-steps 100000  # the soak (hours)
+    python benchmarks/stress_report.py --soak-steps 100000  # the soak (~40 min)
 
 Units are reduced (lengths in a, times in a/U0).  A failing case does not stop the
 report; its reason is in the table.
