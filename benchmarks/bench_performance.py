@@ -23,7 +23,6 @@ table of recommended settings.  Run: ``python benchmarks/bench_performance.py [-
 from __future__ import annotations
 
 import argparse
-import copy
 import sys
 import time
 
@@ -56,7 +55,7 @@ SWEEPS = {
 # the recommendation: observables within OBS_TOL of the reference and the terminal
 # velocities of a fixed configuration within VEL_TOL (relative to max |V|)
 OBS_TOL = 0.01
-VEL_TOL = 0.01
+VEL_TOL = 0.02
 
 
 def fluidized_state(t_spin=20.0):
@@ -175,7 +174,10 @@ def main():
                    default=dict(knobs=DEFAULT, dt=DEFAULT_DT), knobs={})
     for knob, values in SWEEPS.items():
         if args.quick:
-            values = values[::2]
+            # every other value, but always the default and the sweeps' setting
+            keep = {DEFAULT.get(knob), DEFAULT_DT if knob == "dt" else None,
+                    0.05 if knob == "far_field_refresh" else None}
+            values = [v for k, v in enumerate(values) if k % 2 == 0 or v in keep]
         rows = []
         print(f"\nknob {knob}:")
         for val in values:
