@@ -66,7 +66,8 @@ QUICK_POINTS = tuple(sorted({
     *((0.3, st) for st in (0.1, 1.0, 3.0, 10.0, 30.0, 100.0)),
     *((u, st) for u in (0.2, 0.45) for st in (30.0, 100.0)),
 }))
-#: Run settings [a/U0] of the quick grid (16 points, ~1 hour on 2 cores) and the full grid.
+#: Run settings [a/U0] of the quick grid (16 points; ~3 hours on the 2-core reference machine,
+#: whose two cores are hyperthreads: a point takes 6-20 min per worker) and the full grid.
 QUICK_RUN = dict(total_time=2000.0, dt=0.05, sample_interval=1.0)
 FULL_RUN = dict(total_time=5000.0, dt=0.05, sample_interval=1.0)
 #: The recommended setting of ``benchmarks/bench_performance.py``: the far field rebuilt

@@ -1,6 +1,6 @@
 """Reproduce Ichiki & Hayakawa's simulations: a sweep over (u_inf, St), then fits and report.
 
-    python examples/reproduce_paper.py --quick          # ~1 hour on 2 cores (16 x 2000 a/U0)
+    python examples/reproduce_paper.py --quick          # 16 x 2000 a/U0: ~3 hours on 2 cores
     python examples/reproduce_paper.py                  # the paper's full grid (days)
     python examples/reproduce_paper.py --quick --scheduler tcp://host:8786   # your cluster
 
@@ -25,7 +25,7 @@ KNOBS = RECOMMENDED_KNOBS
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="the quick grid (~1 hour on 2 cores)")
+    ap.add_argument("--quick", action="store_true", help="the quick grid (16 points x 2000 a/U0, ~3 hours on 2 cores)")
     ap.add_argument("--workers", type=int, default=2, help="local Dask workers")
     ap.add_argument("--scheduler", default=None, help="Dask scheduler address (default: local)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
