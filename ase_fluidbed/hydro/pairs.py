@@ -14,6 +14,13 @@ import numpy as np
 
 
 @nb.njit(cache=True)
+def _pair_buffers(n):
+    """Empty pair arrays sized for a dense suspension (grown by :func:`_append`)."""
+    cap = 16 * n + 16
+    return np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty((cap, 3))
+
+
+@nb.njit(cache=True)
 def _append(ii, jj, rv, k, i, j, x, y, z):
     if k == ii.size:
         cap = 2 * ii.size
@@ -35,10 +42,7 @@ def _append(ii, jj, rv, k, i, j, x, y, z):
 @nb.njit(cache=True)
 def _pairs_within(pos, lengths, periodic, cutoff, include_self_images):
     n = pos.shape[0]
-    cap = 16 * n + 16
-    ii = np.empty(cap, np.int64)
-    jj = np.empty(cap, np.int64)
-    rv = np.empty((cap, 3))
+    ii, jj, rv = _pair_buffers(n)
     k = 0
     c2 = cutoff * cutoff
     lo = np.zeros(3, np.int64)
@@ -110,10 +114,7 @@ def _pairs_cell_list(pos, lengths, cutoff, nbins, include_self_images):
         order[fill[cell_of[i]]] = i
         fill[cell_of[i]] += 1
 
-    cap = 16 * n + 16
-    ii = np.empty(cap, np.int64)
-    jj = np.empty(cap, np.int64)
-    rv = np.empty((cap, 3))
+    ii, jj, rv = _pair_buffers(n)
     k = 0
     c2 = cutoff * cutoff
     lo = np.zeros(3, np.int64)
