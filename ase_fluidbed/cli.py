@@ -62,32 +62,25 @@ def _knobs(args):
 
 
 def _cmd_sweep(args):
-    from .sweep import FULL_RUN, QUICK_POINTS, QUICK_RUN, grid, run_sweep
+    from .sweep import (FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN,
+                        RECOMMENDED_KNOBS, grid, run_sweep)
 
     run = dict(QUICK_RUN if args.grid == "quick" else FULL_RUN)
     for key in ("total_time", "dt", "sample_interval"):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)
     if args.flows or args.stokes_values:
-        from .sweep import PAPER_FLOWS, PAPER_STOKES
-
         points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, args.seeds)
     elif args.grid == "quick":
         points = [(u, st, sd) for u, st in QUICK_POINTS for sd in args.seeds]
     else:
-        points = None
-    from .sweep import RECOMMENDED_KNOBS
-
+        points = grid(PAPER_FLOWS, PAPER_STOKES, args.seeds)
     knobs = dict(RECOMMENDED_KNOBS)
     knobs.update({k: v for k, v in _knobs(args).items() if v is not None})
     if knobs.get("lubrication", True):
         knobs.pop("lubrication", None)
     if args.scene != "paper_bed":
         knobs["scene"] = args.scene
-    if points is None:
-        from .sweep import PAPER_FLOWS, PAPER_STOKES
-
-        points = grid(PAPER_FLOWS, PAPER_STOKES, args.seeds)
     print(f"{len(points)} points x {run['total_time']:g} a/U0 -> {args.out} (knobs {knobs})")
     res = run_sweep(None, None, out_dir=args.out, points=points, n_workers=args.workers,
                     scheduler=args.scheduler, retries=args.retries, force=args.force,

@@ -40,6 +40,29 @@ def _append(ii, jj, rv, k, i, j, x, y, z):
 
 
 @nb.njit(cache=True)
+def _add_images(ii, jj, rv, k, i, j, d, lo, hi, lengths, c2, include_self_images):
+    """Append every image ``d + n L`` (``lo <= n <= hi``) of pair ``(i, j)`` closer than
+    ``sqrt(c2)``; for ``i == j`` skip ``n = 0`` and keep one of each ``+-n`` (the caller
+    doubles it).  Returns the arrays (possibly grown) and the new count."""
+    for n0 in range(lo[0], hi[0] + 1):
+        for n1 in range(lo[1], hi[1] + 1):
+            for n2 in range(lo[2], hi[2] + 1):
+                if i == j:
+                    if not include_self_images:
+                        continue
+                    if n0 < 0 or (n0 == 0 and (n1 < 0 or (n1 == 0 and n2 <= 0))):
+                        continue
+                x = d[0] + n0 * lengths[0]
+                y = d[1] + n1 * lengths[1]
+                z = d[2] + n2 * lengths[2]
+                if x * x + y * y + z * z >= c2:
+                    continue
+                ii, jj, rv = _append(ii, jj, rv, k, i, j, x, y, z)
+                k += 1
+    return ii, jj, rv, k
+
+
+@nb.njit(cache=True)
 def _pairs_within(pos, lengths, periodic, cutoff, include_self_images):
     n = pos.shape[0]
     ii, jj, rv = _pair_buffers(n)
@@ -59,25 +82,8 @@ def _pairs_within(pos, lengths, periodic, cutoff, include_self_images):
                 else:
                     lo[a] = 0
                     hi[a] = 0
-            for n0 in range(lo[0], hi[0] + 1):
-                for n1 in range(lo[1], hi[1] + 1):
-                    for n2 in range(lo[2], hi[2] + 1):
-                        if i == j:
-                            if not include_self_images:
-                                continue
-                            if n0 == 0 and n1 == 0 and n2 == 0:
-                                continue
-                        x = d[0] + n0 * lengths[0]
-                        y = d[1] + n1 * lengths[1]
-                        z = d[2] + n2 * lengths[2]
-                        r2 = x * x + y * y + z * z
-                        if r2 >= c2:
-                            continue
-                        if i == j and (n0 < 0 or (n0 == 0 and (n1 < 0 or (n1 == 0 and n2 < 0)))):
-                            # one of each +-n self-image pair; the caller doubles it
-                            continue
-                        ii, jj, rv = _append(ii, jj, rv, k, i, j, x, y, z)
-                        k += 1
+            ii, jj, rv, k = _add_images(ii, jj, rv, k, i, j, d, lo, hi, lengths, c2,
+                                        include_self_images)
     return ii[:k], jj[:k], rv[:k]
 
 
@@ -146,23 +152,8 @@ def _pairs_cell_list(pos, lengths, cutoff, nbins, include_self_images):
                             else:
                                 lo[a] = math.ceil((-cutoff - d[a]) / lengths[a])
                                 hi[a] = math.floor((cutoff - d[a]) / lengths[a])
-                        for n0 in range(lo[0], hi[0] + 1):
-                            for n1 in range(lo[1], hi[1] + 1):
-                                for n2 in range(lo[2], hi[2] + 1):
-                                    if i == j:
-                                        if not include_self_images:
-                                            continue
-                                        if n0 == 0 and n1 == 0 and n2 == 0:
-                                            continue
-                                        if n0 < 0 or (n0 == 0 and (n1 < 0 or (n1 == 0 and n2 < 0))):
-                                            continue
-                                    x = d[0] + n0 * lengths[0]
-                                    y = d[1] + n1 * lengths[1]
-                                    z = d[2] + n2 * lengths[2]
-                                    if x * x + y * y + z * z >= c2:
-                                        continue
-                                    ii, jj, rv = _append(ii, jj, rv, k, i, j, x, y, z)
-                                    k += 1
+                        ii, jj, rv, k = _add_images(ii, jj, rv, k, i, j, d, lo, hi, lengths,
+                                                    c2, include_self_images)
     return ii[:k], jj[:k], rv[:k]
 
 

@@ -86,7 +86,7 @@ def spectral_ewald_parameters(cell, tol=1e-6, *, r_cut=5.0, eta=0.8):
     at most ``r_cut``; a larger ``r_cut`` shifts work from the grid to the pair sum.
     """
     lengths = np.asarray(cell, float)
-    if lengths.shape != (3,) or not np.all(lengths >= 2.0 * r_cut / 2.0):
+    if lengths.shape != (3,) or not np.all(lengths >= r_cut):
         raise ValueError(f"cell must be 3 periodic lengths >= r_cut, got {cell!r}")
     if not (0 < eta < 1):
         raise ValueError(f"eta must be in (0, 1), got {eta!r}")
