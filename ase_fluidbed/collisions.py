@@ -67,6 +67,16 @@ and only acting where spheres are held in contact (``St`` not large against ``dt
 the chattering limit (it dissipates the energy of unresolved bounces, conserving
 momentum) and the chord constraints with their weights.  With ``St = 0`` the velocity
 returned is the one the sphere moved with (``V`` where nothing held it).
+
+Symmetries.  Nothing in a step depends on which periodic image the unwrapped coordinates
+name or on a translation of the whole system: network heights are rebuilt from pair
+separations, the pair list is put in a canonical order, and pairs touching to round-off
+(``_ROUNDOFF_GAP``) collide in order of their approach speed, not of round-off in their
+gaps.  Simultaneous collisions have no unique outcome in the hard-sphere model; this
+order makes the one chosen independent of labels and images.  Relabelling the spheres
+changes the outcome only where a network projection stops unconverged: jammed networks
+at ``St`` ~ 0 with chords comparable to the gaps (its budget runs out) and supported
+networks (loose tolerance plus the finisher), by up to ~1e-3 a in fuzzed worst cases.
 """
 from __future__ import annotations
 
@@ -110,6 +120,10 @@ _SIMULTANEITY = 1e-3
 # images per pair the candidate search may have to consider before a step is refused
 _MAX_IMAGES = 1000.0
 _MAX_PROJECTION_SWEEPS = 20000
+# gaps below this fraction of the contact distance are contact to round-off: centres
+# ~10 a from the origin carry ~1e-15 a of error, so touching pairs given through other
+# images (or other labels) may see gaps of either sign at this level
+_ROUNDOFF_GAP = 1e-12
 
 # state columns of the per-sphere array ``st`` used by the kernels
 _X0, _W, _E, _UR, _V, _T0 = 0, 3, 6, 9, 12, 15
@@ -428,7 +442,24 @@ def _build_pairs(X, skip_fixed_pairs, fixed, L, periodic, R):
                             S[K, 1] = 0.0
                             S[K, 2] = 0.0
                             K += 1
-    return pi[:K].copy(), pj[:K].copy(), S[:K].copy()
+    # The cells visited depend on where the wrapped centres fall, i.e. on a translation of
+    # the whole system; the order of the pairs sets the order of the network solves, so it
+    # is made canonical: by (i, j), the images of one pair in the order of their offsets
+    # from the minimum image (the loop above already gives that order).
+    key = np.empty(K, np.int64)
+    for k in range(K):
+        key[k] = pi[k] * N + pj[k]
+    order = np.argsort(key, kind="mergesort")
+    pi2 = np.empty(K, np.int64)
+    pj2 = np.empty(K, np.int64)
+    S2 = np.empty((K, 3))
+    for r in range(K):
+        k = order[r]
+        pi2[r] = pi[k]
+        pj2[r] = pj[k]
+        for c in range(3):
+            S2[r, c] = S[k, c]
+    return pi2, pj2, S2
 
 
 @njit(cache=True)
@@ -939,13 +970,15 @@ def _label_local(st, im, pi, pj, S, aptr, aidx, s, T, C, stokes, vwin, cache, ws
         k = seeds[r]
         if im[k] == 0.0 or sst[k] == rid:
             continue
+        # through the touching image of the pair (a short cell holds several)
         for q in range(aptr[k0], aptr[k0 + 1]):
             p = aidx[q]
             if pi[p] == k or pj[p] == k:
                 tch, nx, ny, nz, gap = _contact(st, pi, pj, S, p, s, T, C, stokes, vwin,
                                                 cache)
-                _ensure_label(ws, cache, gax, pi, k0, k, p)
-                break
+                if tch:
+                    _ensure_label(ws, cache, gax, pi, k0, k, p)
+                    break
         if sst[k] != rid:  # not a neighbour of the first seed: a start of its own
             for c in range(3):
                 crel[k, c] = st[k, c]
@@ -1287,7 +1320,8 @@ def _cascade_push(st, im, pi, pj, S, aptr, aidx, y, s, T, C, stokes, vwin, umin,
                   ph, cache, pver, hk, hp, hv, cst, cgeo, ctch, rid, n):
     """Queue the pairs of sphere ``y`` that touch and approach for an elastic exchange.
 
-    The key is the time to contact (``gap / approach``, 0 when touching); every pair of
+    The key is the time to contact (``gap / approach``; ``-approach`` when touching to
+    round-off, so the fastest approach goes first); every pair of
     ``y`` gets a new version, so that its stale entries die.
     """
     for q in range(aptr[y], aptr[y + 1]):
@@ -1312,7 +1346,12 @@ def _cascade_push(st, im, pi, pj, S, aptr, aidx, y, s, T, C, stokes, vwin, umin,
             continue
         if not _resolvable(st, im, i, j, nx, ny, nz, g, T, cdT, ballistic):
             continue
-        n = _pheap_push(hk, hp, hv, n, max(cgeo[p, 3], 0.0) / g, p, pver[p])
+        # Pairs in contact to round-off (gaps the coordinates cannot tell from 0) collide
+        # simultaneously; their order is then set by the geometry, fastest approach
+        # first (negative keys), not by round-off in the gaps, the labels or the images.
+        gap = cgeo[p, 3]
+        key = gap / g if gap > _ROUNDOFF_GAP * C else -g
+        n = _pheap_push(hk, hp, hv, n, key, p, pver[p])
     return n
 
 
@@ -1636,16 +1675,24 @@ def _step_kernel(pos, U, V, fixed, L, periodic, dt, stokes, C, tol, max_events, 
     for k in range(N):
         if im[k] == 0.0:
             hgt[k] = -_INF
-    # all contacts present at t = 0, bottom of the pile first
-    hstart = np.empty(N)
-    for k in range(N):
-        hstart[k] = -(gax[0] * pos[k, 0] + gax[1] * pos[k, 1] + gax[2] * pos[k, 2])
-    ordk = _argsort(hstart)
+    # All contacts present at t = 0, bottom of the pile first.  Heights come from the
+    # networks' own geometry (labels rooted at each network's lowest-indexed sphere), not
+    # from the unwrapped coordinates: the order of the solve, and so its outcome, must
+    # not depend on which periodic image a sphere's coordinates name.
     nseed = np.int64(0)
-    for r in range(N):
-        if im[ordk[r]] > 0.0:
-            seeds[nseed] = ordk[r]
+    for k in range(N):
+        if im[k] > 0.0:
+            seeds[nseed] = k
             nseed += 1
+    _label(st, im, pi, pj, S, aptr, aidx, 0.0, dt, C, stokes, vwin, cache, ws, gax, kappa,
+           seeds, nseed)
+    hstart = np.empty(nseed)
+    for r in range(nseed):
+        hstart[r] = hgt[seeds[r]]
+    ordk = _argsort(hstart)
+    byidx = seeds[:nseed].copy()
+    for r in range(nseed):
+        seeds[r] = byidx[ordk[r]]
     nch, nlog = _resolve(st, im, pi, pj, S, aptr, aidx, 0.0, dt, stokes, C, delta, vwin, umin,
                          gax, kappa, seeds, nseed, np.bool_(False), np.int64(0), ph, cache, ws,
                          log_t, log_ij, nlog, cnt)

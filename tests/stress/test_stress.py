@@ -202,13 +202,15 @@ def test_contact_network_does_not_depend_on_unwrapped_image():
     np.testing.assert_allclose(b.positions - shift, a.positions, atol=1e-9)
 
 
-SYMMETRY_BUG = ("bug: the outcome of a step with resting contacts at small St depends on "
-                "where the system sits and on the sphere labels (stored reproducers: 4 spheres, "
-                "1 fixed, St = 0: translating all by one vector changes x by 0.056 a and U by "
-                "0.19 U0; 6 free spheres, St = 0.01, touching chains: relabelling changes x by "
-                "5e-4 a, U by 0.017 U0)")
+SYMMETRY_BUG = ("known limitation: in jammed or deep contact networks at small St the "
+                "Gauss-Seidel projection of collisions._gauss_seidel can stop at its budget "
+                "(or, on fixed spheres, at its loose tolerance) and the shock-propagation "
+                "finisher completes it in an order that follows the sphere labels (stored "
+                "reproducer: 4 free spheres in a 2.3 a wide cell, St = 0, dt = 0.3, chords "
+                "~2 a long, all in speculative contact: the projection stops at its budget of "
+                "4352 and relabelling changes x by 1.6e-3 a)")
 SYMMETRY_XFAIL = (SYMMETRY_BUG + "; not strict: hypothesis' examples depend on which modules "
-                  "are loaded, the stored reproducers are the strict tests")
+                  "are loaded, the stored reproducer is the strict test")
 
 
 def _repro(name):
@@ -217,7 +219,6 @@ def _repro(name):
     return np.load(Path(__file__).parents[2] / "benchmarks" / "results" / name)
 
 
-@pytest.mark.xfail(strict=True, reason=SYMMETRY_BUG)
 def test_step_is_translation_invariant_stored_reproducer():
     z = _repro("stress_repro_image_dependence.npz")
     X, U, V, f, cell, shift = z["positions"], z["U"], z["V"], z["fixed"], z["cell"], z["shift"]
@@ -229,8 +230,8 @@ def test_step_is_translation_invariant_stored_reproducer():
     np.testing.assert_allclose(b.velocities, a.velocities, rtol=0, atol=1e-5)
 
 
-@pytest.mark.xfail(strict=True, reason=SYMMETRY_BUG)
 def test_step_is_permutation_equivariant_stored_reproducer():
+    """Touching chains at St = 0.01: simultaneous contacts are ordered by geometry."""
     z = _repro("stress_repro_permutation.npz")
     X, U, V, f = z["positions"], z["U"], z["V"], z["fixed"]
     dt, stokes = float(z["dt"]), float(z["stokes"])
@@ -240,6 +241,17 @@ def test_step_is_permutation_equivariant_stored_reproducer():
                                 overlap_tol=TOL)
     np.testing.assert_allclose(b.positions, a.positions[perm], rtol=0, atol=1e-8)
     np.testing.assert_allclose(b.velocities, a.velocities[perm], rtol=0, atol=1e-8)
+
+
+@pytest.mark.xfail(strict=True, reason=SYMMETRY_BUG)
+def test_step_is_permutation_equivariant_jammed_reproducer():
+    z = _repro("stress_repro_permutation_budget.npz")
+    X, U, V, f, cell = z["positions"], z["U"], z["V"], z["fixed"], z["cell"]
+    dt, stokes, perm = float(z["dt"]), float(z["stokes"]), z["perm"]
+    a = advance_with_collisions(X, U, V, f, cell, dt, stokes, overlap_tol=TOL)
+    b = advance_with_collisions(X[perm], U[perm], V[perm], f[perm], cell, dt, stokes,
+                                overlap_tol=TOL)
+    np.testing.assert_allclose(b.positions, a.positions[perm], rtol=0, atol=1e-8)
 
 
 def test_constraint_does_not_depend_on_unwrapped_image():
@@ -423,9 +435,12 @@ def _order_tol(c):
 
     Without fixed spheres a contact network is solved to a tight tolerance ("equal and
     opposite impulses"); networks supported by fixed spheres stop at a loose tolerance
-    (collisions._gauss_seidel), so only 1e-5 is asked there.
+    (collisions._gauss_seidel), so only 1e-5 is asked there.  Returns ``(tol_x, tol_u)``:
+    at ``St = 0`` the velocity returned is the chord's, displacement over ``dt``, so it
+    carries the position tolerance divided by ``dt``.
     """
-    return 1e-5 if c["fixed"].any() else 1e-8
+    tol = 1e-5 if c["fixed"].any() else 1e-8
+    return tol, (tol / c["dt"] if c["stokes"] == 0 else tol)
 
 
 def check_periodic_images_consistent(c, data_shift):
@@ -436,10 +451,10 @@ def check_periodic_images_consistent(c, data_shift):
     shifts = data_shift["k"][:n] * L
     moved = dict(c, positions=c["positions"] + shifts + data_shift["t"] * L)
     a, b = _step(c), _step(moved)
-    tol = _order_tol(c)
+    tol_x, tol_u = _order_tol(c)
     np.testing.assert_allclose(b.positions - shifts - data_shift["t"] * L, a.positions,
-                               rtol=0, atol=tol)
-    np.testing.assert_allclose(b.velocities, a.velocities, rtol=0, atol=tol)
+                               rtol=0, atol=tol_x)
+    np.testing.assert_allclose(b.velocities, a.velocities, rtol=0, atol=tol_u)
     assert a.n_collisions == b.n_collisions
 
 
@@ -449,9 +464,9 @@ def check_permutation_equivariant(c, seed):
     pc = dict(c, positions=c["positions"][perm], U=c["U"][perm], V=c["V"][perm],
               fixed=c["fixed"][perm])
     a, b = _step(c), _step(pc)
-    tol = _order_tol(c)
-    np.testing.assert_allclose(b.positions, a.positions[perm], rtol=0, atol=tol)
-    np.testing.assert_allclose(b.velocities, a.velocities[perm], rtol=0, atol=tol)
+    tol_x, tol_u = _order_tol(c)
+    np.testing.assert_allclose(b.positions, a.positions[perm], rtol=0, atol=tol_x)
+    np.testing.assert_allclose(b.velocities, a.velocities[perm], rtol=0, atol=tol_u)
 
 
 def brute_force_overlaps(pos, cell, contact=2.0, tol=0.0):
@@ -543,14 +558,15 @@ def test_fuzz_momentum_bookkeeping(c):
     check_momentum_bookkeeping(c)
 
 
-# The quick subsets of the two symmetry properties keep to St >= 1 without touching starts:
-# at small St with touching spheres the current kernel breaks them (~1 run in 5 of 25
-# examples), which the slow tests and the stored reproducers below cover.
+# The quick subset of the permutation property keeps to St >= 1 without touching starts:
+# at small St with touching spheres the kernel's network solve can stop unconverged (see
+# PERMUTATION_BUG), which the slow test and the stored reproducer cover.  Periodic images
+# and translations are checked over every St and gap.
 QUICK_SYMMETRY = dict(stokes=(1.0, 100.0, math.inf), gaps=(None, 1e-3))
 
 
 @FAST
-@given(configurations(**QUICK_SYMMETRY), shift_data)
+@given(configurations(), shift_data)
 def test_fuzz_periodic_images_consistent(c, s):
     check_periodic_images_consistent(c, s)
 
@@ -601,7 +617,6 @@ def test_fuzz_momentum_bookkeeping_slow(c):
     check_momentum_bookkeeping(c)
 
 
-@pytest.mark.xfail(strict=False, reason=SYMMETRY_XFAIL)
 @pytest.mark.slow
 @SLOW
 @given(configurations(max_n=12), shift_data)
