@@ -9,7 +9,6 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from .hydro.resistance import HydroSettings, TerminalVelocitySolver
-from .hydro.validation import check_cell, check_overlaps, check_positions
 from .spheres import fixed_mask, periodic_lengths
 
 _GEOMETRY_CHANGES = {"positions", "numbers", "cell", "pbc", "fixed"}
@@ -71,13 +70,17 @@ class StokesianCalculator(Calculator):
     far_field_refresh : float
         Rebuild ``M^inf`` only after some sphere moved this far [a] (0: every solve,
         the paper's model); lubrication is always assembled anew.
-    linear_solver : "direct" | "cg"
-        ``"direct"``: a Cholesky factorization of ``R_MM`` at every solve.  ``"cg"``:
-        conjugate gradients preconditioned with the last factorization, warm-started
-        from the last solution (pays off for large 3D problems; on the paper's bed the
-        lubrication changes too much per step, see ``benchmarks/bench_performance.py``).
+    far_field_precision : "double" | "single"
+        Arithmetic of the far-field inversion ``(M^inf)^-1`` (see ``HydroSettings``).
+    linear_solver : "direct" | "mixed" | "cg"
+        ``"direct"``: a Cholesky factorization of ``R_MM`` at every solve.  ``"mixed"``:
+        a single-precision factorization at every solve, refined by conjugate gradients
+        in double precision to ``cg_tol``.  ``"cg"``: conjugate gradients preconditioned
+        with an earlier factorization, warm-started from the last solution (pays off
+        for large 3D problems; on the paper's bed the lubrication changes too much per
+        step, see ``benchmarks/bench_performance.py``).
     cg_tol : float
-        Relative residual at which CG stops.
+        Relative residual at which the conjugate gradients stop ("mixed", "cg").
 
     Notes
     -----
@@ -100,9 +103,10 @@ class StokesianCalculator(Calculator):
     default_parameters = dict(flow=0.0, gravity=-1.0, tol=1e-6, xi=None, lubrication=True,
                               lub_cutoff=4.0, min_gap=1e-6, overlap_tol=1e-6, planar="auto",
                               far_field="auto", table_spacing=None, far_field_refresh=0.0,
-                              linear_solver="direct", cg_tol=1e-8)
+                              linear_solver="direct", cg_tol=1e-8,
+                              far_field_precision="double")
     _HYDRO_KEYS = ("tol", "xi", "lubrication", "lub_cutoff", "min_gap", "overlap_tol", "planar",
-                   "far_field", "table_spacing")
+                   "far_field", "table_spacing", "far_field_precision")
 
     def __init__(self, **kwargs):
         unknown = set(kwargs) - set(self.default_parameters) - {
@@ -156,20 +160,19 @@ class StokesianCalculator(Calculator):
         atoms = self.atoms
         fixed = fixed_mask(atoms)
         if self._solution is None or _GEOMETRY_CHANGES & set(system_changes):
-            cell = periodic_lengths(atoms)
-            pos = check_positions(atoms.positions)
-            cell = check_cell(cell)
-            check_overlaps(pos, cell, self._settings.overlap_tol)
+            # positions, cell and overlaps are checked by the solver (overlaps on the
+            # lubrication pairs, so without a pair search of their own)
             self._solution = self._solver.solve(
-                pos, cell, fixed, flow=float(self.parameters.flow),
-                gravity=float(self.parameters.gravity), check=False)
+                atoms.positions, periodic_lengths(atoms), fixed,
+                flow=float(self.parameters.flow), gravity=float(self.parameters.gravity))
             self._fixed = fixed
         vel = atoms.get_velocities() if atoms.has("momenta") else np.zeros((len(atoms), 3))
         if not np.isfinite(vel).all():
             bad = np.flatnonzero(~np.isfinite(vel).all(axis=1))
             raise ValueError(f"non-finite velocities for spheres {bad[:10].tolist()}")
         self.results["terminal_velocities"] = self._solution.terminal_velocities.copy()
-        self.results["forces"] = self._solution.forces_at(vel)
+        if "forces" in properties:  # a dense product: only when asked for
+            self.results["forces"] = self._solution.forces_at(vel)
 
     def get_terminal_velocities(self, atoms=None):
         """``V`` of eq. (2) [U0], shape ``(N, 3)``."""

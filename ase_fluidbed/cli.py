@@ -14,7 +14,7 @@ import numpy as np
 
 
 _HYDRO_DEFAULTS = dict(tol=1e-6, lub_cutoff=4.0, min_gap=1e-6, far_field_refresh=0.0,
-                       linear_solver="direct")
+                       linear_solver="direct", cg_tol=1e-8, far_field_precision="double")
 
 
 def _add_model_arguments(p, point=True, hydro_defaults=True):
@@ -44,9 +44,20 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
                    help="rebuild M_inf only after a sphere moved this far [a] (0 = every "
                         "step, the paper's model; 0.05 is the measured recommendation, "
                         "benchmarks/bench_performance.py)")
-    h.add_argument("--linear-solver", choices=("direct", "cg"), default=d["linear_solver"],
-                   help="R_MM solve: a Cholesky factorization every step, or conjugate "
-                        "gradients preconditioned with the last factorization")
+    h.add_argument("--linear-solver", choices=("direct", "mixed", "cg"),
+                   default=d["linear_solver"],
+                   help="R_MM solve: a Cholesky factorization every step (direct), a "
+                        "single-precision one refined by conjugate gradients to --cg-tol "
+                        "(mixed), or conjugate gradients preconditioned with an earlier "
+                        "factorization (cg)")
+    h.add_argument("--cg-tol", type=float, default=d["cg_tol"],
+                   help="relative residual at which the conjugate gradients of "
+                        "--linear-solver cg stop; default 1e-8")
+    h.add_argument("--far-field-precision", choices=("double", "single"),
+                   default=d["far_field_precision"],
+                   help="arithmetic of the far-field inversion (M_inf)^-1: single is ~2x "
+                        "faster at an error of ~1e-5 relative (benchmarks/"
+                        "bench_performance.py); default double")
     s = p.add_argument_group("scene")
     s.add_argument("--scene", default="paper_bed",
                    help="scene name; 'paper_bed' = 256 mobile + 10 fixed spheres, cell "
@@ -58,7 +69,8 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
 def _knobs(args):
     return dict(tol=args.tol, lubrication=not args.no_lubrication, lub_cutoff=args.lub_cutoff,
                 min_gap=args.min_gap, far_field_refresh=args.far_field_refresh,
-                linear_solver=args.linear_solver)
+                linear_solver=args.linear_solver, cg_tol=args.cg_tol,
+                far_field_precision=args.far_field_precision)
 
 
 def _cmd_sweep(args):

@@ -24,7 +24,7 @@ import numpy as np
 
 CALC_KNOBS = ("tol", "xi", "lubrication", "lub_cutoff", "min_gap", "overlap_tol", "planar",
               "far_field", "table_spacing", "far_field_refresh", "linear_solver", "cg_tol",
-              "gravity")
+              "far_field_precision", "gravity")
 
 
 class RunInterrupted(RuntimeError):

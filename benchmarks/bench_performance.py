@@ -48,10 +48,19 @@ SWEEPS = {
     "min_gap": [1e-2, 1e-3, 1e-4, 1e-5],
     "far_field_refresh": [0.02, 0.05, 0.1, 0.2, 0.5],
     "dt": [0.2, 0.1, 0.05, 0.025],
-    # linear_solver="cg" at this residual tolerance (preconditioned with the factor of the
-    # previous step's R_MM, warm-started from its solution)
+    # arithmetic of the far-field inversion (M^inf)^-1
+    "far_field_precision": ["double", "single"],
+    # R_MM solve: double factorization each step; single factorization refined by CG
+    # (cg_tol 1e-8); CG preconditioned with an earlier factor (cg_tol 1e-8)
+    "linear_solver": ["direct", "mixed", "cg"],
+    # linear_solver="mixed" at this residual tolerance (single-precision factor of this
+    # step's R_MM, warm-started from the last solution)
     "cg_tol": [1e-4, 1e-6, 1e-8, 1e-10],
 }
+STRING_KNOBS = ("far_field_precision", "linear_solver")
+# timing of the recommended setting: chunks of this many steps, each with its own
+# Cholesky unit, so that load changes on a shared machine cancel in the ratio
+CHUNK_STEPS = 20
 # the recommendation: observables within OBS_TOL of the reference and the terminal
 # velocities of a fixed configuration within VEL_TOL (relative to max |V|)
 OBS_TOL = 0.01
@@ -72,11 +81,13 @@ def velocity_error(atoms, knobs, ref_v, chol):
     pos = atoms.positions
     cell = np.diag(atoms.cell[:]).copy()
     fixed = fixed_mask(atoms)
-    hk = {k: v for k, v in knobs.items() if k not in ("far_field_refresh", "cg_tol")}
+    hk = {k: v for k, v in knobs.items()
+          if k not in ("far_field_refresh", "cg_tol", "linear_solver")}
     st = HydroSettings(**hk)
     refresh = knobs.get("far_field_refresh", 0.0)
-    cg_tol = knobs.get("cg_tol")
-    solver = TerminalVelocitySolver(st, refresh=refresh, linear_solver="cg" if cg_tol else "direct",
+    solver_kind = knobs.get("linear_solver", "mixed" if knobs.get("cg_tol") else "direct")
+    cg_tol = knobs.get("cg_tol", 1e-8) if solver_kind != "direct" else None
+    solver = TerminalVelocitySolver(st, refresh=refresh, linear_solver=solver_kind,
                                     cg_tol=cg_tol or 1e-8)
     if cg_tol:
         # preconditioner and start from the state one default step earlier
@@ -112,7 +123,9 @@ def velocity_error(atoms, knobs, ref_v, chol):
     return err, t, t / chol, extra
 
 
-def short_run(state, knobs, dt, t_run):
+def short_run(state, knobs, dt, t_run, chunk=None):
+    """Run ``t_run`` from ``state``; with ``chunk``, also time every ``chunk`` steps
+    against a Cholesky unit timed just before them (``chunk_per_cholesky``)."""
     atoms = state.copy()
     atoms.calc = StokesianCalculator(flow=FLOW, **knobs)
     dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=STOKES)
@@ -125,16 +138,35 @@ def short_run(state, knobs, dt, t_run):
         h.append(mean_height(atoms.positions, mobile))
 
     dyn.attach(rec, interval=sample)
-    t0 = time.perf_counter()
-    dyn.run(int(round(t_run / dt)))
-    wall = time.perf_counter() - t0
+    n_steps = int(round(t_run / dt))
+    ratios = []
+    wall = 0.0
+    if chunk:
+        done = 0
+        while done < n_steps:
+            k = min(chunk, n_steps - done)
+            unit = cholesky_unit(repeat=5)
+            t0 = time.perf_counter()
+            dyn.run(k)
+            t = time.perf_counter() - t0
+            wall += t
+            ratios.append(t / k / unit)
+            done += k
+    else:
+        t0 = time.perf_counter()
+        dyn.run(n_steps)
+        wall = time.perf_counter() - t0
     e, h = np.array(e), np.array(h)
     return dict(E_mean=float(e.mean()), H_mean=float(h.mean()), V_H=float(h.var()),
                 seconds_per_time_unit=wall / t_run, seconds_per_step=wall / (t_run / dt),
                 builds=atoms.calc.solver.builds, solves=atoms.calc.solver.solves,
                 factorizations=atoms.calc.solver.factorizations,
                 cg_iterations=atoms.calc.solver.cg_iterations,
-                E_series=e.tolist(), H_series=h.tolist())
+                E_series=e.tolist(), H_series=h.tolist(), chunk_per_cholesky=ratios)
+
+
+def _fmt(value):
+    return value if isinstance(value, str) else f"{value:g}"
 
 
 def block_error(x, n_blocks=5):
@@ -173,7 +205,7 @@ def main():
                                                   block_errors=ref_err),
                    default=dict(knobs=DEFAULT, dt=DEFAULT_DT), knobs={})
     for knob, values in SWEEPS.items():
-        if args.quick:
+        if args.quick and knob not in STRING_KNOBS:
             # every other value, but always the default and the sweeps' setting
             keep = {DEFAULT.get(knob), DEFAULT_DT if knob == "dt" else None,
                     0.05 if knob == "far_field_refresh" else None}
@@ -188,11 +220,12 @@ def main():
             elif knob != "cg_tol":
                 knobs[knob] = val
             # (a) isolates the knob: every other knob at its reference value
+            probe = dict(REFERENCE, **{knob: val})
             if knob == "cg_tol":
-                knobs.update(linear_solver="cg", cg_tol=val)
-            verr, vt, vt_ratio, extra = velocity_error(
-                state, dict(REFERENCE, **{knob: val}), ref_v, chol) if knob != "dt" \
-                else (float("nan"), float("nan"), float("nan"), {})
+                knobs.update(linear_solver="mixed", cg_tol=val)
+                probe.update(linear_solver="mixed")
+            verr, vt, vt_ratio, extra = velocity_error(state, probe, ref_v, chol) \
+                if knob != "dt" else (float("nan"), float("nan"), float("nan"), {})
             run = short_run(state, knobs, dt, t_run)
             row = dict(value=val, velocity_error=verr, solve_seconds=vt, solve_per_cholesky=vt_ratio,
                        seconds_per_time_unit=run["seconds_per_time_unit"],
@@ -206,7 +239,7 @@ def main():
                        factorizations=run["factorizations"], cg_iterations=run["cg_iterations"],
                        **{"probe_" + k: v for k, v in extra.items()})
             rows.append(row)
-            print(f"  {knob}={val:<8g} dV/V {verr:9.2e}  step {row['seconds_per_step'] * 1e3:7.2f} ms "
+            print(f"  {knob}={_fmt(val):<8s} dV/V {verr:9.2e}  step {row['seconds_per_step'] * 1e3:7.2f} ms "
                   f"({row['step_per_cholesky']:5.2f} Chol)  {row['seconds_per_time_unit']:6.2f} s/time"
                   f"  dE {row['E_rel']:7.2%} dH {row['H_rel']:7.2%} dV_H {row['V_H_rel']:7.2%}")
         payload["knobs"][knob] = rows
@@ -228,25 +261,30 @@ def main():
         if k == "dt":
             dt = v
         elif k == "cg_tol":
-            # only when CG was cheaper than the direct default at the same observables
-            direct = [r["seconds_per_time_unit"] for r in payload["knobs"].get("dt", [])
-                      if r["value"] == DEFAULT_DT]
-            best = next(r for r in payload["knobs"]["cg_tol"] if r["value"] == v)
-            if direct and best["seconds_per_time_unit"] < direct[0]:
-                knobs.update(linear_solver="cg", cg_tol=v)
+            continue  # applies to the iterative solvers only (below)
         else:
             knobs[k] = v
-    combo = short_run(state, knobs, dt, t_run)
+    if knobs.get("linear_solver", "direct") != "direct" and rec.get("cg_tol") is not None:
+        knobs["cg_tol"] = rec["cg_tol"]
+    combo = short_run(state, knobs, dt, t_run, chunk=CHUNK_STEPS)
+    ratios = np.array(combo["chunk_per_cholesky"])
     payload["recommended_run"] = dict(
         knobs=knobs, dt=dt, seconds_per_step=combo["seconds_per_step"],
-        step_per_cholesky=combo["seconds_per_step"] / chol,
+        step_per_cholesky=float(np.median(ratios)),
+        step_per_cholesky_quartiles=[float(np.percentile(ratios, 25)),
+                                     float(np.percentile(ratios, 75))],
+        chunks=len(ratios), chunk_steps=CHUNK_STEPS,
         time_units_per_wall_second=1.0 / combo["seconds_per_time_unit"],
+        builds=combo["builds"], factorizations=combo["factorizations"],
+        cg_iterations=combo["cg_iterations"], solves=combo["solves"],
         E_rel=rel(combo["E_mean"], ref_run["E_mean"]), H_rel=rel(combo["H_mean"], ref_run["H_mean"]),
         V_H_rel=rel(combo["V_H"], ref_run["V_H"]))
     r = payload["recommended_run"]
-    print(f"\nrecommended {knobs}, dt {dt}: {r['seconds_per_step'] * 1e3:.2f} ms/step = "
-          f"{r['step_per_cholesky']:.2f} Cholesky(798); {r['time_units_per_wall_second']:.3f} a/U0 "
-          f"per wall second; dE {r['E_rel']:.2%} dH {r['H_rel']:.2%} dV_H {r['V_H_rel']:.2%}")
+    q = r["step_per_cholesky_quartiles"]
+    print(f"\nrecommended {knobs}, dt {dt}: {r['seconds_per_step'] * 1e3:.2f} ms/step; per chunk of "
+          f"{CHUNK_STEPS} steps {r['step_per_cholesky']:.2f} Cholesky(798) (median, quartiles "
+          f"{q[0]:.2f}-{q[1]:.2f}); {r['time_units_per_wall_second']:.3f} a/U0 per wall second; "
+          f"dE {r['E_rel']:.2%} dH {r['H_rel']:.2%} dV_H {r['V_H_rel']:.2%}")
     save("bench_performance", payload)
     write_table(payload)
     plot(payload)
@@ -265,15 +303,19 @@ def write_table(payload):
              "|---|---|---|---|---|---|---|---|"]
     for knob, rows in payload["knobs"].items():
         for r in rows:
-            lines.append(f"| {knob} | {r['value']:g} | {r['velocity_error']:.2e} | "
+            lines.append(f"| {knob} | {_fmt(r['value'])} | {r['velocity_error']:.2e} | "
                          f"{r['step_per_cholesky']:.2f} | {1 / r['seconds_per_time_unit']:.2f} | "
                          f"{r['E_rel']:.2%} | {r['H_rel']:.2%} | {r['V_H_rel']:.2%} |")
     r = payload["recommended_run"]
+    q = r.get("step_per_cholesky_quartiles", [float("nan")] * 2)
     lines += ["", f"Recommended (cheapest per knob with observables within {OBS_TOL:.0%} and "
               f"dV/V < {VEL_TOL:g}): knobs {r['knobs']}, dt {r['dt']}: "
-              f"{r['seconds_per_step'] * 1e3:.2f} ms/step = {r['step_per_cholesky']:.2f} "
-              f"Cholesky(798), {r['time_units_per_wall_second']:.2f} a/U0 per wall second; "
-              f"dE {r['E_rel']:.2%}, dH {r['H_rel']:.2%}, dV_H {r['V_H_rel']:.2%}.", ""]
+              f"{r['seconds_per_step'] * 1e3:.2f} ms/step; {r['step_per_cholesky']:.2f} "
+              f"Cholesky(798) per step (median over {r.get('chunks', 1)} chunks of "
+              f"{r.get('chunk_steps', '-')} steps, each against a Cholesky timed just before it; "
+              f"quartiles {q[0]:.2f}-{q[1]:.2f}), {r['time_units_per_wall_second']:.2f} a/U0 per "
+              f"wall second on one core; dE {r['E_rel']:.2%}, dH {r['H_rel']:.2%}, "
+              f"dV_H {r['V_H_rel']:.2%}.", ""]
     (RESULTS / "bench_performance.md").write_text("\n".join(lines))
 
 
@@ -294,8 +336,8 @@ def plot(payload):
             ax.loglog([max(r["velocity_error"], 1e-16) for r in rows],
                       [r["solve_per_cholesky"] for r in rows], "o-")
             for r in rows:
-                ax.annotate(f"{r['value']:g}", (max(r["velocity_error"], 1e-16), r["solve_per_cholesky"]),
-                            fontsize=7)
+                ax.annotate(_fmt(r["value"]), (max(r["velocity_error"], 1e-16),
+                                               r["solve_per_cholesky"]), fontsize=7)
             ax.set_xlabel("max |ΔV| / max |V|")
             ax.set_ylabel("solve / Cholesky(798)")
         else:
@@ -304,7 +346,7 @@ def plot(payload):
         for key, m in (("E_rel", "o-"), ("H_rel", "s-"), ("V_H_rel", "^-")):
             ax.loglog([max(r[key], 1e-6) for r in rows], cost, m, label=key.replace("_rel", ""))
         for r in rows:
-            ax.annotate(f"{r['value']:g}", (max(r["E_rel"], 1e-6), r["seconds_per_step"] / chol),
+            ax.annotate(_fmt(r["value"]), (max(r["E_rel"], 1e-6), r["seconds_per_step"] / chol),
                         fontsize=7)
         ax.axvline(0.01, color="k", ls=":", lw=0.8)
         ax.set_xlabel("relative change of the observable")

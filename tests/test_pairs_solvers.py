@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
 from ase_fluidbed.hydro import HydroSettings
-from ase_fluidbed.hydro.iterative import cholesky_factor, preconditioned_cg
+from ase_fluidbed.hydro.iterative import cholesky_factor, cholesky_solve, preconditioned_cg
 from ase_fluidbed.hydro.pairs import _pairs_within, cell_list_bins, pairs_within
 from ase_fluidbed.hydro.resistance import TerminalVelocitySolver, solve_terminal_velocities
 from ase_fluidbed.scenes import paper_bed
@@ -66,9 +66,12 @@ def test_preconditioned_cg_with_stale_factor_meets_the_residual():
     assert preconditioned_cg(a_new, b, cholesky_factor(a), x0=x, rtol=1e-6)[1] == 0
 
 
-def test_cg_solver_along_a_trajectory_matches_direct_solves():
+@pytest.mark.parametrize("linear_solver,cg_tol,rtol", [("cg", 1e-10, 1e-7), ("mixed", 1e-10, 1e-7),
+                                                       ("mixed", 1e-4, 2e-4)])
+def test_iterative_solvers_along_a_trajectory_match_direct_solves(linear_solver, cg_tol, rtol):
     atoms = paper_bed()
-    atoms.calc = StokesianCalculator(flow=0.3, tol=1e-6, linear_solver="cg", cg_tol=1e-10)
+    atoms.calc = StokesianCalculator(flow=0.3, tol=1e-6, linear_solver=linear_solver,
+                                     cg_tol=cg_tol)
     dyn = EffectiveStokesDynamics(atoms, timestep=0.05, stokes=10.0)
     cell = np.diag(atoms.cell[:]).copy()
     settings_ = atoms.calc.settings
@@ -77,9 +80,92 @@ def test_cg_solver_along_a_trajectory_matches_direct_solves():
         v = atoms.calc.get_terminal_velocities()
         ref = solve_terminal_velocities(atoms.positions, cell, fixed_mask(atoms), settings_,
                                         flow=0.3).terminal_velocities
-        assert np.abs(v - ref).max() <= 1e-7 * np.abs(ref).max()
+        assert np.abs(v - ref).max() <= rtol * np.abs(ref).max()
     solver = atoms.calc.solver
-    assert solver.cg_iterations > 0 and solver.factorizations < solver.solves
+    assert solver.cg_iterations > 0
+    if linear_solver == "cg":
+        assert solver.factorizations < solver.solves
+    else:  # one single-precision factor per solve, refined by a few iterations
+        assert solver.factorizations == solver.solves
+        assert solver._factor.dtype == np.float32
+        assert solver.cg_iterations <= 4 * solver.solves
+
+
+def test_single_precision_factor_preconditions_and_solves():
+    rng = np.random.default_rng(3)
+    a = _spd(90, rng, cond=1e5)
+    b = rng.standard_normal(90)
+    u32 = cholesky_factor(a, "single")
+    assert u32.dtype == np.float32
+    x0 = cholesky_solve(u32, b)
+    assert x0.dtype == np.float64
+    # a float32 solve alone is good to ~cond * 6e-8; refined by CG to the tolerance
+    assert np.linalg.norm(b - a @ x0) > 1e-10 * np.linalg.norm(b)
+    x, its, ok = preconditioned_cg(a, b, u32, x0=x0, rtol=1e-12)
+    assert ok and its <= 6
+    # (the true residual, not the recursively updated one CG stops on)
+    assert np.linalg.norm(b - a @ x) <= 1e-10 * np.linalg.norm(b)
+    with pytest.raises(ValueError, match="precision"):
+        cholesky_factor(a, "half")
+
+
+def test_mixed_solver_falls_back_to_double_when_single_fails():
+    # cond ~ 1e9: float32 Cholesky breaks down; the answer must still be the direct one
+    rng = np.random.default_rng(4)
+    a = _spd(40, rng, cond=1e9)
+
+    class _System:
+        r_mm = a
+
+    solver = TerminalVelocitySolver(HydroSettings(tol=1e-6), linear_solver="mixed")
+    try:
+        cholesky_factor(a, "single")
+        single_ok = True
+    except np.linalg.LinAlgError:
+        single_ok = False
+    u = solver._factorize(_System(), "single")
+    assert u.dtype == (np.float32 if single_ok else np.float64)
+    if not single_ok:
+        u = np.triu(u)  # potrf leaves the strict lower triangle as it was
+        np.testing.assert_allclose(u.T @ u, a, rtol=0, atol=1e-6 * np.abs(a).max())
+
+
+def test_single_precision_far_field_error_is_small():
+    atoms = paper_bed()
+    cell = np.diag(atoms.cell[:]).copy()
+    fixed = fixed_mask(atoms)
+    v = {}
+    for prec in ("double", "single"):
+        s = HydroSettings(tol=1e-8, far_field_precision=prec)
+        v[prec] = solve_terminal_velocities(atoms.positions, cell, fixed, s,
+                                            flow=0.3).terminal_velocities
+    err = np.abs(v["single"] - v["double"]).max() / np.abs(v["double"]).max()
+    assert 0 < err < 1e-4
+    with pytest.raises(ValueError, match="far_field_precision"):
+        HydroSettings(far_field_precision="half")
+
+
+def test_overlaps_are_found_on_the_lubrication_pairs():
+    # the solver checks overlaps on the lubrication pairs, not with a search of its own:
+    # same error as check_overlaps, with or without lubrication
+    pos = np.array([[0.0, 0.0, 0.0], [1.9, 0.0, 0.0], [6.0, 0.0, 0.0]])
+    for lub in (True, False):
+        solver = TerminalVelocitySolver(HydroSettings(tol=1e-6, lubrication=lub))
+        with pytest.raises(ValueError, match="spheres 0 and 1 at centre distance 1.9"):
+            solver.solve(pos, None, np.array([False, False, True]))
+
+
+def test_forces_computed_only_when_asked():
+    atoms = paper_bed()
+    atoms.calc = StokesianCalculator(flow=0.3, tol=1e-6)
+    v = atoms.calc.get_terminal_velocities(atoms)
+    assert "forces" not in atoms.calc.results
+    f = atoms.get_forces(apply_constraint=False)
+    assert atoms.calc.solver.solves == 1  # no second solve for the forces
+    mob = ~fixed_mask(atoms)
+    # at U = 0 the force on a mobile sphere is R_MM V (hydrodynamic drag plus gravity)
+    assert np.isfinite(f).all() and np.abs(f[mob]).max() > 0
+    assert np.isfinite(v).all()
 
 
 def test_solver_knobs_are_validated():
@@ -90,6 +176,8 @@ def test_solver_knobs_are_validated():
         TerminalVelocitySolver(s, linear_solver="cg", cg_tol=0.0)
     with pytest.raises(ValueError, match="cg_refactor"):
         TerminalVelocitySolver(s, cg_refactor=10, cg_maxiter=5)
+    with pytest.raises(ValueError, match="cg_preconditioner"):
+        TerminalVelocitySolver(s, cg_preconditioner="half")
 
 
 def test_state_check_reports_what_ase_reports():

@@ -40,6 +40,7 @@ import numpy as np
 from .pairs import pairs_within
 from .rpy import rpy_pair_coefficients
 from .two_body import two_body_resistance, two_body_rigid_sums
+from .validation import raise_overlaps
 
 DEFAULT_CUTOFF = 4.0
 DEFAULT_MIN_GAP = 1e-6
@@ -112,7 +113,7 @@ def _assemble(ii, jj, rv, coef, comps, out):
 
 
 def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP,
-                       components=(0, 1, 2), out=None):
+                       components=(0, 1, 2), out=None, overlap_tol=None):
     """Pairwise lubrication resistance ``R_lub`` (paper eq. A6; Jeffrey & Onishi 1984).
 
     Parameters
@@ -129,6 +130,10 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
         Cartesian components kept (``(0, 2)`` for a planar scene).
     out : ndarray, shape (nc N, nc N), optional
         Added to in place (e.g. the inverse far-field mobility) and returned.
+    overlap_tol : float, optional
+        Also check the pairs for overlaps beyond this [a] (``ValueError`` naming the
+        worst, as :func:`~ase_fluidbed.hydro.validation.check_overlaps`), before ``out``
+        is touched: the lubrication pairs cover contact, so no second pair search.
 
     Returns
     -------
@@ -150,8 +155,10 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
     if ii.size == 0:
         return out
     s = np.sqrt(np.einsum("ij,ij->i", rv, rv))
-    coef = np.zeros((4, ii.size))
     own = ii == jj
+    if overlap_tol is not None:
+        raise_overlaps(ii[~own], jj[~own], s[~own], overlap_tol)
+    coef = np.zeros((4, ii.size))
     if np.any(~own):
         coef[:, ~own] = lubrication_coefficients(s[~own], min_gap=min_gap)
     if np.any(own):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 from scipy.linalg import lapack
 
@@ -27,6 +28,7 @@ from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_matrix
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
 PLANAR_TOL = 1e-12
+FAR_FIELD_PRECISIONS = ("double", "single")
 
 
 def is_planar(positions, tol=PLANAR_TOL):
@@ -91,19 +93,34 @@ def _mobility(pos, cell, tol, xi, comps, settings=None):
 
 
 def _spd_inverse(a, what):
-    """Inverse of a symmetric positive-definite matrix via Cholesky (LAPACK potrf/potri)."""
-    c, info = lapack.dpotrf(a, lower=False, overwrite_a=False, clean=False)
+    """Inverse of an SPD matrix via Cholesky (LAPACK potrf/potri, in ``a``'s precision)."""
+    potrf, potri = lapack.get_lapack_funcs(("potrf", "potri"), (a,))
+    c, info = potrf(a, lower=False, overwrite_a=False, clean=False)
     if info != 0:
         raise np.linalg.LinAlgError(
             f"{what} is not positive definite (Cholesky failed at column {info}); "
             "overlapping spheres or too loose an Ewald tolerance?")
-    inv, info = lapack.dpotri(c, lower=False, overwrite_c=True)
+    inv, info = potri(c, lower=False, overwrite_c=True)
     if info != 0:
         raise np.linalg.LinAlgError(f"inverting {what} failed (LAPACK potri info={info})")
-    # potri fills the upper triangle only
-    iu = np.triu_indices_from(inv, 1)
-    inv[(iu[1], iu[0])] = inv[iu]
-    return inv
+    out = np.empty(inv.shape)
+    _symmetric_from_upper(inv, out)
+    return out
+
+
+@nb.njit(cache=True)
+def _symmetric_from_upper(u, out):
+    """``out`` (float64) = the symmetric matrix whose upper triangle is that of ``u``.
+
+    potri fills the upper triangle only; one pass here costs ~0.2 ms at n = 532 against
+    ~1.5 ms for the fancy-indexed copy plus a dtype conversion.
+    """
+    n = u.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            v = u[i, j]
+            out[i, j] = v
+            out[j, i] = v
 
 
 def mobility_matrix(positions, cell=None, *, tol=1e-10, xi=None):
@@ -156,6 +173,11 @@ class HydroSettings:
         with a grid spacing >= 0.05 a (``tol >= ~6e-8``).
     table_spacing : float or None
         Grid spacing [a] of the planar table (None: chosen from ``tol``).
+    far_field_precision : "double" | "single"
+        Arithmetic of the inversion ``(M^inf)^-1`` (LAPACK ``potrf``/``potri``).  The far
+        field is smooth and well conditioned, so single precision (~2x faster) costs an
+        error of ~``cond(M^inf) * 6e-8`` relative; measured against ``tol`` in
+        ``benchmarks/bench_performance.py``.  Lubrication and the solve stay double.
     """
 
     tol: float = 1e-10
@@ -167,6 +189,7 @@ class HydroSettings:
     planar: object = "auto"
     far_field: str = "auto"
     table_spacing: float | None = None
+    far_field_precision: str = "double"
 
     def __post_init__(self):
         if not (np.isfinite(self.tol) and self.tol > 0):
@@ -185,18 +208,27 @@ class HydroSettings:
             raise ValueError(f"far_field must be 'auto', 'ewald' or 'table', got {self.far_field!r}")
         if self.table_spacing is not None and not self.table_spacing > 0:
             raise ValueError(f"table_spacing must be positive, got {self.table_spacing!r}")
+        if self.far_field_precision not in FAR_FIELD_PRECISIONS:
+            raise ValueError(f"far_field_precision must be one of {FAR_FIELD_PRECISIONS}, "
+                             f"got {self.far_field_precision!r}")
 
 
 def far_field_resistance(positions, cell, settings, comps):
-    """``(M^inf)^-1`` in the components ``comps``, shape ``(nc N, nc N)`` [6 pi mu a]."""
+    """``(M^inf)^-1`` in the components ``comps``, shape ``(nc N, nc N)`` [6 pi mu a].
+
+    Inverted in ``settings.far_field_precision``; returned in double precision.
+    """
     m = _mobility(positions, cell, settings.tol, settings.xi, comps, settings)
+    if settings.far_field_precision == "single":
+        m = m.astype(np.float32)
     return _spd_inverse(m, "the far-field mobility M^inf")
 
 
-def assemble_resistance(positions, cell, settings, comps, far_inverse=None):
+def assemble_resistance(positions, cell, settings, comps, far_inverse=None, overlap_tol=None):
     """``(M^inf)^-1 + R_lub`` in the components ``comps``, shape ``(nc N, nc N)``.
 
     ``far_inverse`` supplies a (possibly reused) ``(M^inf)^-1``; it is not modified.
+    ``overlap_tol``: check overlaps on the lubrication pairs (``settings.lubrication``).
     """
     if far_inverse is None:
         r = far_field_resistance(positions, cell, settings, comps)
@@ -204,7 +236,8 @@ def assemble_resistance(positions, cell, settings, comps, far_inverse=None):
         r = np.array(far_inverse, copy=True)
     if settings.lubrication:
         lubrication_matrix(positions, cell, cutoff=settings.lub_cutoff,
-                           min_gap=settings.min_gap, components=comps, out=r)
+                           min_gap=settings.min_gap, components=comps, out=r,
+                           overlap_tol=overlap_tol)
     return r
 
 
@@ -384,7 +417,8 @@ def _block(r, rows, cols):
     return r[np.ix_(rows, cols)]
 
 
-def _linear_system(positions, cell, fixed, settings, flow, gravity, fixed_velocity, far_inverse):
+def _linear_system(positions, cell, fixed, settings, flow, gravity, fixed_velocity, far_inverse,
+                   overlap_tol=None):
     if not np.isfinite(flow) or not np.isfinite(gravity):
         raise ValueError(f"flow and gravity must be finite, got {flow!r}, {gravity!r}")
     n = positions.shape[0]
@@ -394,7 +428,7 @@ def _linear_system(positions, cell, fixed, settings, flow, gravity, fixed_veloci
         raise ValueError("all spheres are fixed: there is nothing to move")
     comps = _components(positions, settings.planar)
     nc = len(comps)
-    r = assemble_resistance(positions, cell, settings, comps, far_inverse)
+    r = assemble_resistance(positions, cell, settings, comps, far_inverse, overlap_tol)
     im, ifx = _rows(mob, nc), _rows(fixed, nc)
     zc = comps.index(2)
 
@@ -427,7 +461,7 @@ def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, 
     return system.solution(cholesky_solve(_factor_mm(system.r_mm), system.rhs))
 
 
-LINEAR_SOLVERS = ("direct", "cg")
+LINEAR_SOLVERS = ("direct", "mixed", "cg")
 
 
 class TerminalVelocitySolver:
@@ -441,26 +475,34 @@ class TerminalVelocitySolver:
       rebuilt only when some sphere has moved more than ``refresh`` [a] since the last
       build (``refresh = 0``, the default, is the paper's model: rebuilt every call);
       ``R_lub`` is assembled at every call.
-    * **Factorization** (``linear_solver="cg"``).  ``R_MM`` is factorized only now and
-      then; in between, ``R_MM x = b`` is solved by conjugate gradients preconditioned
-      with the last factor and started from the last solution
-      (:func:`~ase_fluidbed.hydro.iterative.preconditioned_cg`), to the relative residual
-      ``cg_tol``.  A solve that needs more than ``cg_refactor`` iterations triggers a fresh
-      factorization for the next call; one that does not converge in ``cg_maxiter``
-      iterations is redone directly.  ``"direct"`` factorizes at every call.
+    * **Factorization.**  ``"direct"``: a double-precision Cholesky factorization of
+      ``R_MM`` at every call.  ``"mixed"``: a single-precision factorization at every
+      call (~1.6x cheaper), refined by conjugate gradients in double precision, started
+      from the last solution, to the relative residual ``cg_tol`` (mixed-precision
+      iterative refinement; Higham 2002, ch. 12).  ``"cg"``: the factor is kept over
+      several calls as a preconditioner
+      (:func:`~ase_fluidbed.hydro.iterative.preconditioned_cg`); a solve that needs more
+      than ``cg_refactor`` iterations triggers a fresh factorization for the next call.
+      In both iterative modes a solve that does not converge in ``cg_maxiter``
+      iterations is redone directly in double precision.
 
     Parameters
     ----------
     settings : HydroSettings
     refresh : float
         Largest displacement [a] of any sphere before ``M^inf`` is rebuilt.
-    linear_solver : "direct" | "cg"
+    linear_solver : "direct" | "mixed" | "cg"
     cg_tol : float
-        Relative residual ``||b - R_MM x|| / ||b||`` at which CG stops.
+        Relative residual ``||b - R_MM x|| / ||b||`` at which the iterations stop.
     cg_refactor : int
-        CG iterations above which the preconditioner is refactorized.
+        ``"cg"``: iterations above which the preconditioner is refactorized.
     cg_maxiter : int
-        CG iterations after which the solve falls back to a fresh factorization.
+        Iterations after which the solve falls back to a double factorization.
+    cg_preconditioner : "single" | "double"
+        ``"cg"``: precision of the preconditioner's factor.  Single (the default) halves
+        the memory traffic of the two triangular solves per iteration and speeds up the
+        factorization ~1.6x; the answer is set by ``cg_tol`` either way.  A factor that
+        fails in single precision (``cond(R_MM) >~ 1e7``) is redone in double.
 
     Attributes
     ----------
@@ -469,7 +511,7 @@ class TerminalVelocitySolver:
     """
 
     def __init__(self, settings, refresh=0.0, *, linear_solver="direct", cg_tol=1e-8,
-                 cg_refactor=12, cg_maxiter=60):
+                 cg_refactor=12, cg_maxiter=60, cg_preconditioner="single"):
         if not (np.isfinite(refresh) and refresh >= 0):
             raise ValueError(f"far-field refresh distance must be >= 0 [a], got {refresh!r}")
         if linear_solver not in LINEAR_SOLVERS:
@@ -479,12 +521,16 @@ class TerminalVelocitySolver:
         if not (int(cg_maxiter) >= 1 and 0 <= int(cg_refactor) <= int(cg_maxiter)):
             raise ValueError(f"need 0 <= cg_refactor <= cg_maxiter and cg_maxiter >= 1, got "
                              f"{cg_refactor!r}, {cg_maxiter!r}")
+        if cg_preconditioner not in ("single", "double"):
+            raise ValueError(f"cg_preconditioner must be 'single' or 'double', got "
+                             f"{cg_preconditioner!r}")
         self.settings = settings
         self.refresh = float(refresh)
         self.linear_solver = linear_solver
         self.cg_tol = float(cg_tol)
         self.cg_refactor = int(cg_refactor)
         self.cg_maxiter = int(cg_maxiter)
+        self.cg_preconditioner = cg_preconditioner
         self.builds = 0
         self.solves = 0
         self.factorizations = 0
@@ -510,29 +556,44 @@ class TerminalVelocitySolver:
                                fixed_velocity=fixed_velocity, check=check)
 
     def _solve(self, positions, cell, fixed, *, flow, gravity, fixed_velocity, check):
+        overlap_tol = None
         if check:
             positions = check_positions(positions)
             cell = check_cell(cell)
-            check_overlaps(positions, cell, self.settings.overlap_tol)
+            if self.settings.lubrication:
+                # checked on the lubrication pairs (they cover contact): one pair search
+                overlap_tol = self.settings.overlap_tol
+            else:
+                check_overlaps(positions, cell, self.settings.overlap_tol)
         comps = _components(positions, self.settings.planar)
         key = (None if cell is None else tuple(cell), comps, positions.shape[0])
         stale = (self._far_inverse is None or key != self._key or self.refresh == 0.0
                  or np.abs(positions - self._ref).max() > self.refresh)
         if stale:
-            self._far_inverse = far_field_resistance(positions, cell, self.settings, comps)
+            try:
+                self._far_inverse = far_field_resistance(positions, cell, self.settings, comps)
+            except np.linalg.LinAlgError:
+                if overlap_tol is not None:  # name the overlap if that is the cause
+                    check_overlaps(positions, cell, overlap_tol)
+                raise
             self._ref = positions.copy()
             self._key = key
             self.builds += 1
         self.solves += 1
         system = _linear_system(positions, cell, fixed, self.settings, flow, gravity,
-                                fixed_velocity, self._far_inverse)
+                                fixed_velocity, self._far_inverse, overlap_tol)
         if self.linear_solver == "direct":
             return system.solution(cholesky_solve(self._factorize(system), system.rhs))
         mask_key = (key, np.packbits(system.fixed).tobytes())
-        if self._factor is None or self._factor_key != mask_key:
+        if self._factor_key != mask_key:  # another problem: nothing carries over
             self._factor_key = mask_key
-            self._last_x = None
-            x = cholesky_solve(self._factorize(system), system.rhs)
+            self._factor = self._last_x = None
+        if self.linear_solver == "mixed":
+            self._factorize(system, "single")
+        elif self._factor is None:
+            self._factorize(system, self.cg_preconditioner)
+        if self._factor.dtype == np.float64 and self._last_x is None:
+            x = cholesky_solve(self._factor, system.rhs)  # a fresh double factor is exact
         else:
             x, its, ok = preconditioned_cg(system.r_mm, system.rhs, self._factor,
                                            x0=self._last_x, rtol=self.cg_tol,
@@ -545,8 +606,14 @@ class TerminalVelocitySolver:
         self._last_x = x
         return system.solution(x)
 
-    def _factorize(self, system):
+    def _factorize(self, system, precision="double"):
         self.factorizations += 1
+        if precision == "single":
+            try:
+                self._factor = cholesky_factor(system.r_mm, "single")
+                return self._factor
+            except np.linalg.LinAlgError:
+                pass  # too ill-conditioned for float32: factor in double
         self._factor = _factor_mm(system.r_mm)
         return self._factor
 

@@ -55,9 +55,27 @@ def check_overlaps(positions, cell, tol=DEFAULT_OVERLAP_TOL):
     """
     ii, jj, rv = pairs_within(positions, cell, 2.0 - tol, self_images=False)
     if ii.size:
-        r = np.sqrt(np.einsum("ij,ij->i", rv, rv))
-        k = int(np.argmin(r))
+        raise_overlaps(ii, jj, np.sqrt(np.einsum("ij,ij->i", rv, rv)), tol)
+
+
+def raise_overlaps(ii, jj, r, tol=DEFAULT_OVERLAP_TOL):
+    """Raise the error of :func:`check_overlaps` if any of the given pairs overlaps.
+
+    For callers that already hold a pair list covering contact (the lubrication pairs).
+
+    Parameters
+    ----------
+    ii, jj : ndarray of int, shape (K,)
+        Pairs (``i != j``).
+    r : ndarray, shape (K,)
+        Their centre distances [a].
+    tol : float
+        Accepted overlap ``2 - r`` [a].
+    """
+    bad = np.flatnonzero(r < 2.0 - tol)
+    if bad.size:
+        k = bad[int(np.argmin(r[bad]))]
         raise ValueError(
-            f"{ii.size} overlapping sphere pair(s); worst: spheres {ii[k]} and {jj[k]} at "
+            f"{bad.size} overlapping sphere pair(s); worst: spheres {ii[k]} and {jj[k]} at "
             f"centre distance {r[k]:.6g} a (overlap {2.0 - r[k]:.3g} a > tolerance {tol:g} a). "
             "Separate them first, e.g. with ase_fluidbed.scenes.relax_overlaps.")
