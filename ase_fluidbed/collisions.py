@@ -38,7 +38,8 @@ Scheme of :func:`advance_with_collisions` (one call per time step ``dt``)
    equal and opposite and conserve momentum, and the converged projection does not
    depend on labels or periodic images.  In a network resting on fixed spheres (which
    absorb its momentum) the weights fall 100-fold per diameter of depth along the load
-   (the mean ``V``) and a shock-propagation pass — spheres in order of height, each
+   (``load_direction``: gravity as the dynamics passes it, else the mean ``V``) and a
+   shock-propagation pass — spheres in order of height, each
    yielding to the lower ones — finishes the projection in one sweep; with equal
    weights a deep frictionless pile would need thousands.
 4. *Event loop.*  The earliest time of impact on the chords (root of
@@ -1589,7 +1590,7 @@ def _new_cache(K, rid):
 
 
 @njit(cache=True)
-def _step_kernel(pos, U, V, fixed, L, periodic, dt, stokes, C, tol, max_events, record):
+def _step_kernel(pos, U, V, fixed, L, periodic, dt, stokes, C, tol, max_events, record, load):
     """One step of :func:`advance_with_collisions` (validated arrays; see the module
     docstring for the scheme).  Returns positions, velocities, counters, max overlap,
     capped, projected and the event log."""
@@ -1637,9 +1638,14 @@ def _step_kernel(pos, U, V, fixed, L, periodic, dt, stokes, C, tol, max_events, 
         if im[k] > 0.0:
             vscale = max(vscale, math.sqrt(V[k, 0] ** 2 + V[k, 1] ** 2 + V[k, 2] ** 2))
     umin = 1e-8 * vscale
-    # load direction (mean V) for the constraint weights of supported networks (_label)
+    # load direction for the constraint weights of supported networks (_label): the one
+    # given (gravity), else the mean V when that has a clear direction
     gax = np.zeros(3)
-    if nmob > 0:
+    nl = math.sqrt(load[0] ** 2 + load[1] ** 2 + load[2] ** 2)
+    if nl > 0.0:
+        for c in range(3):
+            gax[c] = load[c] / nl
+    elif nmob > 0:
         nv = math.sqrt(vm[0] ** 2 + vm[1] ** 2 + vm[2] ** 2) / nmob
         if nv > 0.1 * math.sqrt(vrms / nmob):
             for c in range(3):
@@ -1927,7 +1933,8 @@ def _as_cell(cell, contact):
 
 
 def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact=2.0,
-                            overlap_tol=1e-9, max_events=None, record=False):
+                            overlap_tol=1e-9, max_events=None, record=False,
+                            load_direction=None):
     """Advance hard spheres over one time step with elastic collisions inside the step.
 
     Integrates eq. (1) of Ichiki & Hayakawa, ``St dU/dt = -U + V + F_c``, with ``V``
@@ -1977,6 +1984,13 @@ def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact
         (``capped=True``).
     record : bool, optional
         Return the event log in ``event_log`` (for diagnostics and tests).
+    load_direction : array_like, shape (3,), optional
+        Direction of the load that presses contact networks onto the fixed spheres
+        (gravity: ``(0, 0, -1)`` in the paper's bed).  It orders a supported network from
+        its support up for the constraint weights and the shock propagation (scheme step
+        3).  Default: the mean ``V`` of the mobile spheres where that has a clear
+        direction — which in a fluidized bed can point up, away from the distributor,
+        and then makes the projection fight itself: pass the gravity direction.
 
     Returns
     -------
@@ -2036,9 +2050,15 @@ def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact
     max_events = int(max_events)
     if max_events < 0:
         raise ValueError(f"max_events must be >= 0, got {max_events}")
+    load = np.zeros(3)
+    if load_direction is not None:
+        load = np.asarray(load_direction, dtype=float).reshape(-1)
+        if load.shape != (3,) or not np.isfinite(load).all() or not (load != 0).any():
+            raise ValueError(f"load_direction must be a finite non-zero 3-vector, got "
+                             f"{load_direction!r}")
     Xo, Uo, cnt, max_ov, capped, projected, log_t, log_ij = _step_kernel(
         X, U, V, fixed, L, periodic, dt, stokes, contact, overlap_tol, max_events,
-        bool(record))
+        bool(record), np.ascontiguousarray(load))
     log = None
     if record:
         log = np.zeros(len(log_t), dtype=[("time", "f8"), ("i", "i8"), ("j", "i8"),

@@ -48,6 +48,14 @@ class EffectiveStokesDynamics(MolecularDynamics):
         Largest overlap [a] any pair may keep after a step.
     max_events : int, optional
         Cap of collision events per step (see :mod:`ase_fluidbed.collisions`).
+    load_direction : array_like, shape (3,) or "gravity" or None
+        Direction that presses resting contact networks onto the fixed spheres (orders
+        their projection from the support up; ``advance_with_collisions``).
+        ``"gravity"`` (default): ``(0, 0, sign(g))`` from the calculator's ``gravity``
+        parameter (``-1``: down), else the mean terminal velocity.  The mean ``V`` of a
+        fluidized bed can point up, away from the distributor; ordering by it made a
+        dense bed at St = 0.1 hit the event cap in 9 steps of 10 (334 ms a step against
+        1.2 ms with gravity, ``benchmarks/bench_collisions.py``).
 
     Attributes
     ----------
@@ -57,7 +65,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
     """
 
     def __init__(self, atoms, timestep, stokes, *, trajectory=None, logfile=None,
-                 loginterval=1, overlap_tol=1e-9, max_events=None, **kwargs):
+                 loginterval=1, overlap_tol=1e-9, max_events=None, load_direction="gravity",
+                 **kwargs):
         timestep = float(timestep)
         stokes = float(stokes)
         if not (np.isfinite(timestep) and timestep > 0):
@@ -74,6 +83,7 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self.stokes = stokes
         self.overlap_tol = float(overlap_tol)
         self.max_events = max_events
+        self.load_direction = self._load(atoms, load_direction)
         self.last_step = dict(collisions=0, max_overlap=0.0, capped=False, seconds_hydro=0.0,
                               seconds_collisions=0.0, seconds_total=0.0)
         self.total_collisions = 0
@@ -85,6 +95,24 @@ class EffectiveStokesDynamics(MolecularDynamics):
             logger = FluidBedLogger(self, logfile)
             self.attach(logger, loginterval)
             self._fluidbed_logger = logger
+
+    @staticmethod
+    def _load(atoms, load_direction):
+        if load_direction is None:
+            return None
+        if isinstance(load_direction, str):
+            if load_direction != "gravity":
+                raise ValueError(f"load_direction must be 'gravity', None or a 3-vector, got "
+                                 f"{load_direction!r}")
+            g = getattr(atoms.calc, "parameters", {}).get("gravity")
+            if g is None or not np.isfinite(float(g)) or float(g) == 0.0:
+                return None
+            return np.array([0.0, 0.0, float(np.sign(float(g)))])
+        d = np.asarray(load_direction, float).reshape(-1)
+        if d.shape != (3,) or not np.isfinite(d).all() or not (d != 0).any():
+            raise ValueError(f"load_direction must be a finite non-zero 3-vector, got "
+                             f"{load_direction!r}")
+        return d
 
     def todict(self):
         d = super().todict()
@@ -101,7 +129,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self._check_step_length(u, v, fixed)
         res = advance_with_collisions(atoms.positions, u, v, fixed, periodic_lengths(atoms),
                                       self.dt, self.stokes, overlap_tol=self.overlap_tol,
-                                      max_events=self.max_events)
+                                      max_events=self.max_events,
+                                      load_direction=self.load_direction)
         t2 = time.perf_counter()
         if not (np.isfinite(res.positions).all() and np.isfinite(res.velocities).all()):
             bad = np.flatnonzero(~(np.isfinite(res.positions).all(1)

@@ -644,3 +644,36 @@ def test_fuzz_find_overlaps_matches_brute_force_slow(pc, k):
 @given(loose_configurations())
 def test_fuzz_relax_overlaps_separates_slow(pc):
     check_relax_overlaps(*pc)
+
+
+def test_dense_bed_with_load_along_gravity_is_not_capped():
+    """A dense paper bed at St = 0.1 whose mean V points up (+0.034 U0), away from the
+    distributor: ordered by the mean V the network projection fought itself and hit the
+    event cap (18024 events); ordered along gravity the step needs no event at all."""
+    z = _repro("stress_repro_dense_bed_load.npz")
+    X, U, V, f, cell = z["positions"], z["U"], z["V"], z["fixed"], z["cell"]
+    assert V[~f].mean(axis=0)[2] > 0
+    r = advance_with_collisions(X, U, V, f, cell, float(z["dt"]), float(z["stokes"]),
+                                overlap_tol=TOL, load_direction=(0.0, 0.0, -1.0))
+    assert not r.capped and not r.projected
+    assert r.n_events < 100
+    assert r.max_overlap <= TOL
+
+
+def test_load_direction_is_validated_and_taken_from_gravity():
+    from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
+    from ase_fluidbed.scenes import paper_bed
+
+    X = np.array([[0.0, 0, 0], [3.0, 0, 0]])
+    for bad in ((0, 0, 0), (0, np.nan, 1), (1, 2)):
+        with pytest.raises(ValueError, match="load_direction"):
+            advance_with_collisions(X, np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(2, bool),
+                                    None, 0.1, 1.0, load_direction=bad)
+    atoms = paper_bed()
+    atoms.calc = StokesianCalculator(flow=0.3, tol=1e-4)
+    assert EffectiveStokesDynamics(atoms, 0.05, 1.0).load_direction.tolist() == [0, 0, -1]
+    assert EffectiveStokesDynamics(atoms, 0.05, 1.0, load_direction=None).load_direction is None
+    atoms.calc = StokesianCalculator(flow=0.3, tol=1e-4, gravity=2.0)
+    assert EffectiveStokesDynamics(atoms, 0.05, 1.0).load_direction.tolist() == [0, 0, 1]
+    with pytest.raises(ValueError, match="load_direction"):
+        EffectiveStokesDynamics(atoms, 0.05, 1.0, load_direction="down")
