@@ -183,12 +183,15 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self.atoms.info["step"] = self.nsteps
 
     def _refresh_properties(self):
-        # ASE computes forces after every step; here they need the hydrodynamic solve at
-        # the new positions, which the next step's terminal velocities then reuse — so the
-        # solve is timed here and booked to the step just finished.
+        # ASE refreshes the calculator after every step (for its forces); here that is the
+        # hydrodynamic solve at the new positions, which the next step's terminal
+        # velocities reuse — so it is timed here and booked to the step just finished.
+        # Only the terminal velocities are asked for: forces (a dense product) are
+        # computed from the same solve when an observer or writer asks for them.
         self._stamp_time()
         t0 = time.perf_counter()
-        self._hydrodynamics(self.atoms.get_forces)
+        atoms = self.atoms
+        self._hydrodynamics(lambda: atoms.calc.get_property("terminal_velocities", atoms))
         dt = time.perf_counter() - t0
         self.last_step["seconds_hydro"] += dt
         self.last_step["seconds_total"] += dt

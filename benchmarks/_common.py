@@ -60,3 +60,12 @@ def save(name, payload):
     path.write_text(json.dumps(payload, indent=2, default=float))
     print(f"saved {path}")
     return path
+
+
+def save_figure(fig, name, dpi=110):
+    """Lay out ``fig`` and write ``results/<name>.png``; returns the path."""
+    fig.tight_layout()
+    path = RESULTS / f"{name}.png"
+    fig.savefig(path, dpi=dpi)
+    print(f"saved {path}")
+    return path

@@ -5,7 +5,9 @@ contact network that rests on fixed spheres "from the support up" along a load
 direction.  This benchmark records the inputs of the collision step ``(X, U, V)`` along
 real runs of the paper's bed in three regimes — a resting (fixed-phase) bed
 ``(u, St) = (0.05, 10)``, a bubbling bed ``(0.3, 10)`` and a dense overdamped bed
-``(0.3, 0.1)`` — and times the kernel on them with the load along gravity (what
+``(0.3, 0.1)``, plus 20 steps stored from the quick grid's ``(0.3, 0.1)`` point at
+``t = 810`` (``results/collision_inputs_dense_St0.1_t810.npz``: a dense bed whose mean
+``V`` points up) — and times the kernel on them with the load along gravity (what
 :class:`~ase_fluidbed.EffectiveStokesDynamics` passes by default) and with the older
 default, the mean terminal velocity, which in a fluidized bed can point up, away from the
 distributor.  Reported per regime: median and maximum time per step, as a ratio to one
@@ -24,7 +26,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, __import__("os").path.dirname(__file__))
-from _common import RESULTS, cholesky_unit, machine, save  # noqa: E402
+from _common import RESULTS, cholesky_unit, machine, save, save_figure  # noqa: E402
 
 import ase_fluidbed.dynamics as dynamics  # noqa: E402
 from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator  # noqa: E402
@@ -33,6 +35,9 @@ from ase_fluidbed.scenes import paper_bed  # noqa: E402
 
 REGIMES = {"resting (0.05, 10)": (0.05, 10.0), "bubbling (0.3, 10)": (0.3, 10.0),
            "dense (0.3, 0.1)": (0.3, 0.1)}
+# 20 steps recorded from the quick grid's (0.3, 0.1) point at t = 810 a/U0 (its checkpoint
+# is not in git): a dense bed whose mean V points up
+RECORDED = {"dense (0.3, 0.1) at t = 810": "collision_inputs_dense_St0.1_t810.npz"}
 DT = 0.05
 LOADS = {"gravity": (0.0, 0.0, -1.0), "mean V": None}
 
@@ -56,6 +61,13 @@ def record_inputs(flow, stokes, t_spin, n_steps):
     finally:
         dynamics.advance_with_collisions = orig
     return rec
+
+
+def load_recorded(name):
+    z = np.load(RESULTS / name)
+    cell = z["L"] if z["L"].shape == (3,) else None
+    return [(z["X"][k], z["U"][k], z["V"][k], z["f"], cell, float(z["dt"]), float(z["st"]))
+            for k in range(len(z["X"]))]
 
 
 def time_kernel(rec, load):
@@ -85,11 +97,15 @@ def main():
     print(f"one 798x798 Cholesky: {chol * 1e3:.2f} ms")
     payload = dict(machine=machine(), cholesky_798_s=chol, dt=DT, t_spin=t_spin,
                    steps=n_steps, regimes={})
-    for name, (flow, stokes) in REGIMES.items():
+    sources = [(name, lambda f=flow, s=stokes: record_inputs(f, s, t_spin, n_steps),
+                f"recorded after {t_spin} a/U0 from the settled bed")
+               for name, (flow, stokes) in REGIMES.items()]
+    sources += [(name, lambda f=fname: load_recorded(f), f"stored in results/{fname}")
+                for name, fname in RECORDED.items()]
+    for name, get, how in sources:
         t0 = time.perf_counter()
-        rec = record_inputs(flow, stokes, t_spin, n_steps)
-        print(f"\n{name}: recorded {len(rec)} steps after {t_spin} a/U0 "
-              f"({time.perf_counter() - t0:.0f} s)")
+        rec = get()
+        print(f"\n{name}: {len(rec)} steps {how} ({time.perf_counter() - t0:.0f} s)")
         rows = {}
         for lname, load in LOADS.items():
             r = time_kernel(rec, load)
@@ -111,7 +127,7 @@ def plot(payload):
     import matplotlib.pyplot as plt
 
     names = list(payload["regimes"])
-    fig, ax = plt.subplots(figsize=(7, 3.8))
+    fig, ax = plt.subplots(figsize=(8.5, 3.8))
     x = np.arange(len(names))
     for k, (lname, m) in enumerate((("gravity", "C0"), ("mean V", "C3"))):
         med = [payload["regimes"][n][lname]["median_per_cholesky"] for n in names]
@@ -120,14 +136,11 @@ def plot(payload):
         ax.scatter(x + (k - 0.5) * 0.38, mx, color="k", marker="_", s=200,
                    label="max" if k == 0 else None)
     ax.set_yscale("log")
-    ax.set_xticks(x, names)
+    ax.set_xticks(x, [n.replace(" at ", "\nat ") for n in names], fontsize=8)
     ax.set_ylabel("collision step / Cholesky(798)")
     ax.set_title("paper bed, dt = 0.05: collision step against the load direction")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = RESULTS / "bench_collisions.png"
-    fig.savefig(path, dpi=110)
-    print(f"saved {path}")
+    save_figure(fig, "bench_collisions")
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, __import__("os").path.dirname(__file__))
-from _common import RESULTS, cholesky_unit, machine, median_time, save  # noqa: E402
+from _common import RESULTS, cholesky_unit, machine, median_time, save, save_figure  # noqa: E402
 
 from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator  # noqa: E402
 from ase_fluidbed.analysis.observables import kinetic_energy, mean_height  # noqa: E402
@@ -42,11 +42,15 @@ REFERENCE = dict(tol=1e-8, lub_cutoff=6.0, min_gap=1e-6, far_field_refresh=0.0)
 REFERENCE_DT = 0.01
 DEFAULT = dict(tol=1e-6, lub_cutoff=4.0, min_gap=1e-6, far_field_refresh=0.0)
 DEFAULT_DT = 0.05
+# The runs of (b) vary one knob at a time from this base: the defaults with the far field
+# reused (refresh 0.1 a).  From the defaults themselves (M^inf rebuilt every step, ~60 %
+# of a step) the cost differences of the other knobs drown in the rebuild.
+BASE = dict(DEFAULT, far_field_refresh=0.1)
 SWEEPS = {
     "tol": [1e-3, 1e-4, 1e-5, 1e-6, 1e-7],
     "lub_cutoff": [2.5, 3.0, 3.5, 4.0, 5.0],
     "min_gap": [1e-2, 1e-3, 1e-4, 1e-5],
-    "far_field_refresh": [0.02, 0.05, 0.1, 0.2, 0.5],
+    "far_field_refresh": [0.0, 0.02, 0.05, 0.1, 0.2, 0.5],
     "dt": [0.2, 0.1, 0.05, 0.025],
     # arithmetic of the far-field inversion (M^inf)^-1
     "far_field_precision": ["double", "single"],
@@ -65,6 +69,9 @@ CHUNK_STEPS = 20
 # velocities of a fixed configuration within VEL_TOL (relative to max |V|)
 OBS_TOL = 0.01
 VEL_TOL = 0.02
+# settings whose cost is within this fraction of the cheapest count as equally cheap
+# (timings on a shared machine move by ~5-10 %): the most accurate of them is taken
+COST_TIE = 0.05
 
 
 def fluidized_state(t_spin=20.0):
@@ -203,17 +210,18 @@ def main():
                                                   **{k: v for k, v in ref_run.items()
                                                      if not k.endswith("series")},
                                                   block_errors=ref_err),
-                   default=dict(knobs=DEFAULT, dt=DEFAULT_DT), knobs={})
+                   default=dict(knobs=DEFAULT, dt=DEFAULT_DT), base=dict(knobs=BASE, dt=DEFAULT_DT),
+                   knobs={})
     for knob, values in SWEEPS.items():
         if args.quick and knob not in STRING_KNOBS:
-            # every other value, but always the default and the sweeps' setting
-            keep = {DEFAULT.get(knob), DEFAULT_DT if knob == "dt" else None,
+            # every other value, but always the default, the base and the sweeps' setting
+            keep = {DEFAULT.get(knob), BASE.get(knob), DEFAULT_DT if knob == "dt" else None,
                     0.05 if knob == "far_field_refresh" else None}
             values = [v for k, v in enumerate(values) if k % 2 == 0 or v in keep]
         rows = []
         print(f"\nknob {knob}:")
         for val in values:
-            knobs = dict(DEFAULT)
+            knobs = dict(BASE)
             dt = DEFAULT_DT
             if knob == "dt":
                 dt = val
@@ -226,11 +234,13 @@ def main():
                 probe.update(linear_solver="mixed")
             verr, vt, vt_ratio, extra = velocity_error(state, probe, ref_v, chol) \
                 if knob != "dt" else (float("nan"), float("nan"), float("nan"), {})
-            run = short_run(state, knobs, dt, t_run)
+            run = short_run(state, knobs, dt, t_run, chunk=CHUNK_STEPS)
+            step_chol = float(np.median(run["chunk_per_cholesky"]))
             row = dict(value=val, velocity_error=verr, solve_seconds=vt, solve_per_cholesky=vt_ratio,
                        seconds_per_time_unit=run["seconds_per_time_unit"],
                        seconds_per_step=run["seconds_per_step"],
-                       step_per_cholesky=run["seconds_per_step"] / chol,
+                       step_per_cholesky=step_chol,
+                       time_unit_per_cholesky=step_chol / dt,
                        builds=run["builds"], solves=run["solves"],
                        E_rel=rel(run["E_mean"], ref_run["E_mean"]),
                        H_rel=rel(run["H_mean"], ref_run["H_mean"]),
@@ -243,17 +253,24 @@ def main():
                   f"({row['step_per_cholesky']:5.2f} Chol)  {row['seconds_per_time_unit']:6.2f} s/time"
                   f"  dE {row['E_rel']:7.2%} dH {row['H_rel']:7.2%} dV_H {row['V_H_rel']:7.2%}")
         payload["knobs"][knob] = rows
-    # recommended: the cheapest setting of each knob with every observable within 1 % and
-    # dV/V below VEL_TOL (or the default when none qualifies)
+    # recommended: per knob, among the settings with every observable within OBS_TOL and
+    # dV/V below VEL_TOL, the cheapest per simulated time (in Cholesky units, chunk
+    # medians); settings within COST_TIE of it tie and the most accurate of them is taken
     rec = {}
     for knob, rows in payload["knobs"].items():
         ok = [r for r in rows if max(r["E_rel"], r["H_rel"], r["V_H_rel"]) < OBS_TOL
               and (np.isnan(r["velocity_error"]) or r["velocity_error"] < VEL_TOL)]
-        best = min(ok, key=lambda r: r["seconds_per_time_unit"]) if ok else None
-        rec[knob] = None if best is None else best["value"]
+        if not ok:
+            rec[knob] = None
+            continue
+        cheapest = min(r["time_unit_per_cholesky"] for r in ok)
+        tied = [r for r in ok if r["time_unit_per_cholesky"] <= (1 + COST_TIE) * cheapest]
+        best = min(tied, key=lambda r: (0.0 if np.isnan(r["velocity_error"])
+                                        else r["velocity_error"], r["time_unit_per_cholesky"]))
+        rec[knob] = best["value"]
     payload["recommended"] = rec
     # the recommended setting together
-    knobs = dict(DEFAULT)
+    knobs = dict(BASE)
     dt = DEFAULT_DT
     for k, v in rec.items():
         if v is None:
@@ -296,9 +313,12 @@ def write_table(payload):
     lines = ["# Speed against error of every knob (paper bed, u = 0.3, St = 10)", "",
              f"One 798x798 Cholesky in this run: {chol * 1e3:.2f} ms. Reference: knobs "
              f"{payload['reference']['knobs']}, dt {payload['reference']['dt']}; runs of "
-             f"{payload['run_time']:g} a/U0 from the same fluidized state. dV/V: max |dV| / "
-             "max |V| of a fixed configuration with only this knob changed from the "
-             "reference; dE, dH, dV_H: relative differences of the run averages.", "",
+             f"{payload['run_time']:g} a/U0 from the same fluidized state, one knob varied "
+             f"from the base {payload.get('base', {}).get('knobs')} at a time. dV/V: max |dV| "
+             "/ max |V| of a fixed configuration with only this knob changed from the "
+             "reference; step / Cholesky: median over chunks of "
+             f"{CHUNK_STEPS} steps, each against a Cholesky timed just before it; dE, dH, "
+             "dV_H: relative differences of the run averages.", "",
              "| knob | value | dV/V | step / Cholesky | a/U0 per s | dE | dH | dV_H |",
              "|---|---|---|---|---|---|---|---|"]
     for knob, rows in payload["knobs"].items():
@@ -327,10 +347,9 @@ def plot(payload):
 
     knobs = list(payload["knobs"])
     fig, axes = plt.subplots(2, len(knobs), figsize=(3.3 * len(knobs), 6.5))
-    chol = payload["cholesky_798_s"]
     for c, knob in enumerate(knobs):
         rows = payload["knobs"][knob]
-        cost = [r["seconds_per_step"] / chol for r in rows]
+        cost = [r["step_per_cholesky"] for r in rows]
         if knob != "dt":
             ax = axes[0, c]
             ax.loglog([max(r["velocity_error"], 1e-16) for r in rows],
@@ -346,7 +365,7 @@ def plot(payload):
         for key, m in (("E_rel", "o-"), ("H_rel", "s-"), ("V_H_rel", "^-")):
             ax.loglog([max(r[key], 1e-6) for r in rows], cost, m, label=key.replace("_rel", ""))
         for r in rows:
-            ax.annotate(_fmt(r["value"]), (max(r["E_rel"], 1e-6), r["seconds_per_step"] / chol),
+            ax.annotate(_fmt(r["value"]), (max(r["E_rel"], 1e-6), r["step_per_cholesky"]),
                         fontsize=7)
         ax.axvline(0.01, color="k", ls=":", lw=0.8)
         ax.set_xlabel("relative change of the observable")
@@ -354,10 +373,7 @@ def plot(payload):
         ax.set_title(knob)
         ax.legend(fontsize=7)
     fig.suptitle(f"paper bed at (u, St) = ({payload['flow']}, {payload['stokes']}): speed vs error")
-    fig.tight_layout()
-    path = RESULTS / "bench_performance.png"
-    fig.savefig(path, dpi=110)
-    print(f"saved {path}")
+    save_figure(fig, "bench_performance")
 
 
 if __name__ == "__main__":

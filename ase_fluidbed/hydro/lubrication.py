@@ -34,6 +34,8 @@ image of the partner within ``cutoff``.
 """
 from __future__ import annotations
 
+import functools
+
 import numba as nb
 import numpy as np
 
@@ -112,6 +114,14 @@ def _assemble(ii, jj, rv, coef, comps, out):
                     out[j, a, i, b] += b12
 
 
+@functools.lru_cache(maxsize=16)
+def _cached_self_image_coefficients(s_bytes):
+    # the self-image distances are lattice lengths: the same at every step of a run
+    out = self_image_coefficients(np.frombuffer(s_bytes, dtype=np.float64))
+    out.setflags(write=False)
+    return out
+
+
 def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP,
                        components=(0, 1, 2), out=None, overlap_tol=None):
     """Pairwise lubrication resistance ``R_lub`` (paper eq. A6; Jeffrey & Onishi 1984).
@@ -165,7 +175,7 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
         # every sphere has the same images (same lattice vectors): evaluate each distinct
         # distance once — the two-body series near contact is the costly part
         s_unique, inverse = np.unique(s[own], return_inverse=True)
-        xs, ys = self_image_coefficients(s_unique)[:, inverse]
+        xs, ys = _cached_self_image_coefficients(s_unique.tobytes())[:, inverse]
         coef[0, own] = xs
         coef[2, own] = ys
     _assemble(ii, jj, rv, coef, comps, view)
