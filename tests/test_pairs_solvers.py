@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
 from ase_fluidbed.hydro import HydroSettings
 from ase_fluidbed.hydro.iterative import cholesky_factor, cholesky_solve, preconditioned_cg
-from ase_fluidbed.hydro.pairs import _pairs_within, cell_list_bins, pairs_within
+from ase_fluidbed.hydro.pairs import VerletPairs, _pairs_within, cell_list_bins, pairs_within
 from ase_fluidbed.hydro.resistance import TerminalVelocitySolver, solve_terminal_velocities
 from ase_fluidbed.scenes import paper_bed
 from ase_fluidbed.spheres import fixed_mask
@@ -30,6 +30,32 @@ def test_cell_list_finds_exactly_the_all_pairs_set(n, lx, ly, lz, cutoff, seed, 
     ref = _pairs_within(np.ascontiguousarray(pos), cell, True, cutoff, self_images)
     got = pairs_within(pos, cell, cutoff, self_images=self_images)
     assert _pair_set(*got) == _pair_set(*ref)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), skin=st.floats(0.05, 1.0),
+       ly=st.sampled_from([2.0, 2.5, 12.0]))
+def test_verlet_pairs_equal_a_fresh_search_along_a_random_walk(seed, skin, ly):
+    # in a thin periodic cell (several images) and a wide one, including unwrapped moves
+    rng = np.random.default_rng(seed)
+    cell = np.array([14.0, ly, 16.0])
+    pos = rng.uniform(0, 1, (70, 3)) * cell
+    vp = VerletPairs(4.0, skin)
+    for _ in range(12):
+        got = vp(pos, cell)
+        assert _pair_set(*got) == _pair_set(*pairs_within(pos, cell, 4.0))
+        pos = pos + rng.normal(scale=0.15 * skin, size=pos.shape)
+    assert 1 <= vp.builds <= 12
+
+
+def test_verlet_pairs_validate_and_rebuild_on_a_new_cell():
+    with pytest.raises(ValueError, match="skin"):
+        VerletPairs(4.0, 0.0)
+    pos = np.array([[0.0, 0, 0], [3.0, 0, 0]])
+    vp = VerletPairs(4.0, 0.5)
+    vp(pos, np.array([10.0, 10.0, 10.0]))
+    ii, jj, rv = vp(pos, np.array([5.0, 10.0, 10.0]))  # the other image is now in range too
+    assert vp.builds == 2 and len(ii) == 2
 
 
 def test_cell_list_bins_only_long_axes():

@@ -123,7 +123,7 @@ def _cached_self_image_coefficients(s_bytes):
 
 
 def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP,
-                       components=(0, 1, 2), out=None, overlap_tol=None):
+                       components=(0, 1, 2), out=None, overlap_tol=None, pairs=None):
     """Pairwise lubrication resistance ``R_lub`` (paper eq. A6; Jeffrey & Onishi 1984).
 
     Parameters
@@ -144,6 +144,10 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
         Also check the pairs for overlaps beyond this [a] (``ValueError`` naming the
         worst, as :func:`~ase_fluidbed.hydro.validation.check_overlaps`), before ``out``
         is touched: the lubrication pairs cover contact, so no second pair search.
+    pairs : callable, optional
+        ``pairs(positions, cell) -> (i, j, r_vec)`` for ``cutoff`` (e.g. a
+        :class:`~ase_fluidbed.hydro.pairs.VerletPairs` reused along a trajectory);
+        default :func:`~ase_fluidbed.hydro.pairs.pairs_within`.
 
     Returns
     -------
@@ -161,7 +165,10 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
     if out is None:
         out = np.zeros((nc * n, nc * n))
     view = out.reshape(n, nc, n, nc)
-    ii, jj, rv = pairs_within(pos, cell, cutoff, self_images=True)
+    if pairs is None:
+        ii, jj, rv = pairs_within(pos, cell, cutoff, self_images=True)
+    else:
+        ii, jj, rv = pairs(pos, cell)
     if ii.size == 0:
         return out
     s = np.sqrt(np.einsum("ij,ij->i", rv, rv))

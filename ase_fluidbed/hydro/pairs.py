@@ -201,3 +201,60 @@ def pairs_within(positions, cell, cutoff, *, self_images=True):
     if pos.shape[0] >= CELL_LIST_MIN_SPHERES and bins.max() >= 3:
         return _pairs_cell_list(pos, lengths, float(cutoff), bins, bool(self_images))
     return _pairs_within(pos, lengths, True, float(cutoff), bool(self_images))
+
+
+class VerletPairs:
+    """Pairs within ``cutoff`` along a trajectory, from a list built at ``cutoff + skin``.
+
+    The candidate list (with each candidate's image shift) is rebuilt by
+    :func:`pairs_within` only when some sphere has moved more than ``skin / 2`` since the
+    last build; in between, the candidates' separations are recomputed from the current
+    positions and filtered to ``cutoff``.  Any pair closer than ``cutoff`` now was closer
+    than ``cutoff + skin`` at the build, so the pair set equals :func:`pairs_within`'s
+    (Verlet 1967; Allen & Tildesley 2017, sec. 5.3).
+
+    Parameters
+    ----------
+    cutoff : float
+        Centre distance [a].
+    skin : float
+        Extra range of the candidate list [a], ``> 0``.
+    self_images : bool
+        As for :func:`pairs_within`.
+
+    Attributes
+    ----------
+    builds : int
+        Candidate-list builds so far.
+    """
+
+    def __init__(self, cutoff, skin=0.5, *, self_images=True):
+        if not (np.isfinite(skin) and skin > 0):
+            raise ValueError(f"skin must be a positive length [a], got {skin!r}")
+        self.cutoff = float(cutoff)
+        self.skin = float(skin)
+        self.self_images = bool(self_images)
+        self.builds = 0
+        self._ref = self._key = None
+
+    def reset(self):
+        """Forget the candidate list (the next call rebuilds it)."""
+        self._ref = self._key = None
+
+    def __call__(self, positions, cell):
+        """``(i, j, r_vec)`` as :func:`pairs_within` returns for ``cutoff``."""
+        pos = np.ascontiguousarray(positions, dtype=float)
+        key = (None if cell is None else tuple(np.asarray(cell, float)), pos.shape)
+        if (self._ref is None or key != self._key
+                or np.abs(pos - self._ref).max() > 0.5 * self.skin):
+            ii, jj, rv = pairs_within(pos, cell, self.cutoff + self.skin,
+                                      self_images=self.self_images)
+            # the image shift of each candidate: r_vec = x_i - x_j + shift
+            self._cand = (ii, jj, rv - (pos[ii] - pos[jj]))
+            self._ref = pos.copy()
+            self._key = key
+            self.builds += 1
+        ii, jj, shift = self._cand
+        rv = pos[ii] - pos[jj] + shift
+        keep = np.einsum("ij,ij->i", rv, rv) < self.cutoff * self.cutoff
+        return ii[keep], jj[keep], rv[keep]

@@ -25,6 +25,7 @@ from .ewald import free_space_mobility, periodic_mobility
 from .planar_table import planar_periodic_mobility
 from .iterative import cholesky_factor, cholesky_solve, preconditioned_cg
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_matrix
+from .pairs import VerletPairs
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
 PLANAR_TOL = 1e-12
@@ -224,11 +225,13 @@ def far_field_resistance(positions, cell, settings, comps):
     return _spd_inverse(m, "the far-field mobility M^inf")
 
 
-def assemble_resistance(positions, cell, settings, comps, far_inverse=None, overlap_tol=None):
+def assemble_resistance(positions, cell, settings, comps, far_inverse=None, overlap_tol=None,
+                        pairs=None):
     """``(M^inf)^-1 + R_lub`` in the components ``comps``, shape ``(nc N, nc N)``.
 
     ``far_inverse`` supplies a (possibly reused) ``(M^inf)^-1``; it is not modified.
     ``overlap_tol``: check overlaps on the lubrication pairs (``settings.lubrication``).
+    ``pairs``: the lubrication pair provider (see :func:`lubrication_matrix`).
     """
     if far_inverse is None:
         r = far_field_resistance(positions, cell, settings, comps)
@@ -237,7 +240,7 @@ def assemble_resistance(positions, cell, settings, comps, far_inverse=None, over
     if settings.lubrication:
         lubrication_matrix(positions, cell, cutoff=settings.lub_cutoff,
                            min_gap=settings.min_gap, components=comps, out=r,
-                           overlap_tol=overlap_tol)
+                           overlap_tol=overlap_tol, pairs=pairs)
     return r
 
 
@@ -418,7 +421,7 @@ def _block(r, rows, cols):
 
 
 def _linear_system(positions, cell, fixed, settings, flow, gravity, fixed_velocity, far_inverse,
-                   overlap_tol=None):
+                   overlap_tol=None, pairs=None):
     if not np.isfinite(flow) or not np.isfinite(gravity):
         raise ValueError(f"flow and gravity must be finite, got {flow!r}, {gravity!r}")
     n = positions.shape[0]
@@ -428,7 +431,7 @@ def _linear_system(positions, cell, fixed, settings, flow, gravity, fixed_veloci
         raise ValueError("all spheres are fixed: there is nothing to move")
     comps = _components(positions, settings.planar)
     nc = len(comps)
-    r = assemble_resistance(positions, cell, settings, comps, far_inverse, overlap_tol)
+    r = assemble_resistance(positions, cell, settings, comps, far_inverse, overlap_tol, pairs)
     im, ifx = _rows(mob, nc), _rows(fixed, nc)
     zc = comps.index(2)
 
@@ -503,6 +506,10 @@ class TerminalVelocitySolver:
         the memory traffic of the two triangular solves per iteration and speeds up the
         factorization ~1.6x; the answer is set by ``cg_tol`` either way.  A factor that
         fails in single precision (``cond(R_MM) >~ 1e7``) is redone in double.
+    pair_skin : float
+        Skin [a] of the Verlet list of the lubrication pairs
+        (:class:`~ase_fluidbed.hydro.pairs.VerletPairs`): the same pairs at every call, a
+        pair search only when a sphere has moved ``pair_skin / 2``.
 
     Attributes
     ----------
@@ -511,7 +518,7 @@ class TerminalVelocitySolver:
     """
 
     def __init__(self, settings, refresh=0.0, *, linear_solver="direct", cg_tol=1e-8,
-                 cg_refactor=12, cg_maxiter=60, cg_preconditioner="single"):
+                 cg_refactor=12, cg_maxiter=60, cg_preconditioner="single", pair_skin=0.5):
         if not (np.isfinite(refresh) and refresh >= 0):
             raise ValueError(f"far-field refresh distance must be >= 0 [a], got {refresh!r}")
         if linear_solver not in LINEAR_SOLVERS:
@@ -531,6 +538,7 @@ class TerminalVelocitySolver:
         self.cg_refactor = int(cg_refactor)
         self.cg_maxiter = int(cg_maxiter)
         self.cg_preconditioner = cg_preconditioner
+        self.lubrication_pairs = VerletPairs(settings.lub_cutoff, pair_skin)
         self.builds = 0
         self.solves = 0
         self.factorizations = 0
@@ -541,6 +549,7 @@ class TerminalVelocitySolver:
         """Forget the cached far field and factorization."""
         self._ref = self._key = self._far_inverse = None
         self._factor = self._factor_key = self._last_x = None
+        self.lubrication_pairs.reset()
 
     def solve(self, positions, cell, fixed, *, flow=0.0, gravity=-1.0, fixed_velocity=None,
               check=True):
@@ -581,7 +590,8 @@ class TerminalVelocitySolver:
             self.builds += 1
         self.solves += 1
         system = _linear_system(positions, cell, fixed, self.settings, flow, gravity,
-                                fixed_velocity, self._far_inverse, overlap_tol)
+                                fixed_velocity, self._far_inverse, overlap_tol,
+                                self.lubrication_pairs)
         if self.linear_solver == "direct":
             return system.solution(cholesky_solve(self._factorize(system), system.rhs))
         mask_key = (key, np.packbits(system.fixed).tobytes())
