@@ -255,37 +255,54 @@ def main():
         payload["knobs"][knob] = rows
     # recommended: per knob, among the settings with every observable within OBS_TOL and
     # dV/V below VEL_TOL, the cheapest per simulated time (in Cholesky units, chunk
-    # medians); settings within COST_TIE of it tie and the most accurate of them is taken
-    rec = {}
+    # medians); settings within COST_TIE of it tie and the most accurate of them is taken.
+    # "fastest": the cheapest of them, ties or not (what the measured costs favour).
+    rec, fast = {}, {}
     for knob, rows in payload["knobs"].items():
         ok = [r for r in rows if max(r["E_rel"], r["H_rel"], r["V_H_rel"]) < OBS_TOL
               and (np.isnan(r["velocity_error"]) or r["velocity_error"] < VEL_TOL)]
         if not ok:
-            rec[knob] = None
+            rec[knob] = fast[knob] = None
             continue
-        cheapest = min(r["time_unit_per_cholesky"] for r in ok)
-        tied = [r for r in ok if r["time_unit_per_cholesky"] <= (1 + COST_TIE) * cheapest]
+        cheapest = min(ok, key=lambda r: r["time_unit_per_cholesky"])
+        tied = [r for r in ok if r["time_unit_per_cholesky"]
+                <= (1 + COST_TIE) * cheapest["time_unit_per_cholesky"]]
         best = min(tied, key=lambda r: (0.0 if np.isnan(r["velocity_error"])
                                         else r["velocity_error"], r["time_unit_per_cholesky"]))
         rec[knob] = best["value"]
+        fast[knob] = cheapest["value"]
     payload["recommended"] = rec
-    # the recommended setting together
+    payload["fastest"] = fast
+    for label, choice in (("recommended", rec), ("fastest", fast)):
+        payload[label + "_run"] = combination_run(state, choice, ref_run, t_run)
+        r = payload[label + "_run"]
+        q = r["step_per_cholesky_quartiles"]
+        print(f"\n{label} {r['knobs']}, dt {r['dt']}: {r['seconds_per_step'] * 1e3:.2f} ms/step; "
+              f"per chunk of {CHUNK_STEPS} steps {r['step_per_cholesky']:.2f} Cholesky(798) "
+              f"(median, quartiles {q[0]:.2f}-{q[1]:.2f}); {r['time_units_per_wall_second']:.3f} "
+              f"a/U0 per wall second; dE {r['E_rel']:.2%} dH {r['H_rel']:.2%} "
+              f"dV_H {r['V_H_rel']:.2%}")
+    save("bench_performance", payload)
+    write_table(payload)
+    plot(payload)
+
+
+def combination_run(state, choice, ref_run, t_run):
+    """Run the knob values ``choice`` together (from ``BASE``), timed in chunks."""
     knobs = dict(BASE)
     dt = DEFAULT_DT
-    for k, v in rec.items():
-        if v is None:
+    for k, v in choice.items():
+        if v is None or k == "cg_tol":  # cg_tol applies to the iterative solvers only
             continue
         if k == "dt":
             dt = v
-        elif k == "cg_tol":
-            continue  # applies to the iterative solvers only (below)
         else:
             knobs[k] = v
-    if knobs.get("linear_solver", "direct") != "direct" and rec.get("cg_tol") is not None:
-        knobs["cg_tol"] = rec["cg_tol"]
+    if knobs.get("linear_solver", "direct") != "direct" and choice.get("cg_tol") is not None:
+        knobs["cg_tol"] = choice["cg_tol"]
     combo = short_run(state, knobs, dt, t_run, chunk=CHUNK_STEPS)
     ratios = np.array(combo["chunk_per_cholesky"])
-    payload["recommended_run"] = dict(
+    return dict(
         knobs=knobs, dt=dt, seconds_per_step=combo["seconds_per_step"],
         step_per_cholesky=float(np.median(ratios)),
         step_per_cholesky_quartiles=[float(np.percentile(ratios, 25)),
@@ -296,15 +313,6 @@ def main():
         cg_iterations=combo["cg_iterations"], solves=combo["solves"],
         E_rel=rel(combo["E_mean"], ref_run["E_mean"]), H_rel=rel(combo["H_mean"], ref_run["H_mean"]),
         V_H_rel=rel(combo["V_H"], ref_run["V_H"]))
-    r = payload["recommended_run"]
-    q = r["step_per_cholesky_quartiles"]
-    print(f"\nrecommended {knobs}, dt {dt}: {r['seconds_per_step'] * 1e3:.2f} ms/step; per chunk of "
-          f"{CHUNK_STEPS} steps {r['step_per_cholesky']:.2f} Cholesky(798) (median, quartiles "
-          f"{q[0]:.2f}-{q[1]:.2f}); {r['time_units_per_wall_second']:.3f} a/U0 per wall second; "
-          f"dE {r['E_rel']:.2%} dH {r['H_rel']:.2%} dV_H {r['V_H_rel']:.2%}")
-    save("bench_performance", payload)
-    write_table(payload)
-    plot(payload)
 
 
 def write_table(payload):
@@ -326,16 +334,24 @@ def write_table(payload):
             lines.append(f"| {knob} | {_fmt(r['value'])} | {r['velocity_error']:.2e} | "
                          f"{r['step_per_cholesky']:.2f} | {1 / r['seconds_per_time_unit']:.2f} | "
                          f"{r['E_rel']:.2%} | {r['H_rel']:.2%} | {r['V_H_rel']:.2%} |")
-    r = payload["recommended_run"]
-    q = r.get("step_per_cholesky_quartiles", [float("nan")] * 2)
-    lines += ["", f"Recommended (cheapest per knob with observables within {OBS_TOL:.0%} and "
-              f"dV/V < {VEL_TOL:g}): knobs {r['knobs']}, dt {r['dt']}: "
-              f"{r['seconds_per_step'] * 1e3:.2f} ms/step; {r['step_per_cholesky']:.2f} "
-              f"Cholesky(798) per step (median over {r.get('chunks', 1)} chunks of "
-              f"{r.get('chunk_steps', '-')} steps, each against a Cholesky timed just before it; "
-              f"quartiles {q[0]:.2f}-{q[1]:.2f}), {r['time_units_per_wall_second']:.2f} a/U0 per "
-              f"wall second on one core; dE {r['E_rel']:.2%}, dH {r['H_rel']:.2%}, "
-              f"dV_H {r['V_H_rel']:.2%}.", ""]
+    for label, what in (("recommended", f"per knob the cheapest setting with observables "
+                                         f"within {OBS_TOL:.0%} and dV/V < {VEL_TOL:g}, costs "
+                                         f"within {COST_TIE:.0%} counting as equal and going "
+                                         "to the more accurate"),
+                        ("fastest", "per knob the cheapest setting within the same error "
+                                    "bounds, ties or not")):
+        r = payload.get(label + "_run")
+        if r is None:
+            continue
+        q = r.get("step_per_cholesky_quartiles", [float("nan")] * 2)
+        lines += ["", f"**{label.capitalize()}** ({what}): knobs {r['knobs']}, dt {r['dt']}: "
+                  f"{r['seconds_per_step'] * 1e3:.2f} ms/step; {r['step_per_cholesky']:.2f} "
+                  f"Cholesky(798) per step (median over {r.get('chunks', 1)} chunks of "
+                  f"{r.get('chunk_steps', '-')} steps, each against a Cholesky timed just before "
+                  f"it; quartiles {q[0]:.2f}-{q[1]:.2f}), {r['time_units_per_wall_second']:.2f} "
+                  f"a/U0 per wall second on one core; dE {r['E_rel']:.2%}, dH {r['H_rel']:.2%}, "
+                  f"dV_H {r['V_H_rel']:.2%}."]
+    lines.append("")
     (RESULTS / "bench_performance.md").write_text("\n".join(lines))
 
 
