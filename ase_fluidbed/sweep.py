@@ -360,7 +360,8 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
     Returns
     -------
     SweepResult
-        Also written: ``out_dir/summary.csv`` and ``out_dir/failures.json``.
+        Also written: ``out_dir/summary.csv`` (every point found under ``out_dir``,
+        this run's and earlier ones) and ``out_dir/failures.json`` (this run's).
     """
     from tqdm.auto import tqdm
 
@@ -442,10 +443,10 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
         r = dict(rows.get(p) or failure_record(*p, RuntimeError("not run"), ""))
         r.pop("skipped", None)
         ordered.append(r)
-    table_rows = [{k: v for k, v in r.items() if k != "traceback"} for r in ordered]
-    table = out / "summary.csv"
-    write_table(table_rows, table)
     write_json_atomic(out / "failures.json", [r for r in ordered if r.get("status") != "ok"])
+    # the table covers every point in out_dir, not only this run's: a sweep of a few
+    # points into an existing folder must not drop the others' rows
+    table = collect_results(out)
     computed = len(todo) - n_failed
     return SweepResult(out, table, ordered, computed, n_skipped, n_failed)
 
