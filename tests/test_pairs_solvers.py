@@ -227,3 +227,18 @@ def test_state_check_reports_what_ase_reports():
     other = atoms.copy()
     other.set_velocities(np.ones((len(other), 3)))
     assert "momenta" in calc.check_state(other)
+
+
+def test_far_field_refresh_counts_the_euclidean_displacement():
+    # a sphere moved 0.8 refresh along x and along z has moved 1.13 refresh: rebuild
+    cell = np.array([34.0, 2.0, 40.0])
+    pos = np.array([[5.0, 0.0, 1.0], [5.0, 0.0, 10.0], [15.0, 0.0, 10.0]])
+    fixed = np.array([True, False, False])
+    solver = TerminalVelocitySolver(HydroSettings(tol=1e-6), refresh=0.1)
+    solver.solve(pos, cell, fixed, flow=0.3)
+    pos[1, [0, 2]] += 0.06
+    solver.solve(pos, cell, fixed, flow=0.3)
+    assert solver.builds == 1  # 0.085 < 0.1
+    pos[1, [0, 2]] += 0.02
+    solver.solve(pos, cell, fixed, flow=0.3)
+    assert solver.builds == 2  # 0.113 > 0.1 (its largest coordinate moved only 0.08)

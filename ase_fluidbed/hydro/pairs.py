@@ -245,8 +245,11 @@ class VerletPairs:
         """``(i, j, r_vec)`` as :func:`pairs_within` returns for ``cutoff``."""
         pos = np.ascontiguousarray(positions, dtype=float)
         key = (None if cell is None else tuple(np.asarray(cell, float)), pos.shape)
+        # the Euclidean displacement of each sphere (not its largest coordinate): two
+        # spheres closing by less than the skin stay inside the candidate range
         if (self._ref is None or key != self._key
-                or np.abs(pos - self._ref).max() > 0.5 * self.skin):
+                or np.einsum("ij,ij->i", pos - self._ref, pos - self._ref).max()
+                > 0.25 * self.skin * self.skin):
             ii, jj, rv = pairs_within(pos, cell, self.cutoff + self.skin,
                                       self_images=self.self_images)
             # the image shift of each candidate: r_vec = x_i - x_j + shift

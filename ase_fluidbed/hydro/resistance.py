@@ -467,6 +467,12 @@ def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, 
 LINEAR_SOLVERS = ("direct", "mixed", "cg")
 
 
+def _max_displacement(positions, reference):
+    """Largest Euclidean displacement [a] of a sphere between two ``(N, 3)`` arrays."""
+    d = positions - reference
+    return float(np.sqrt(np.einsum("ij,ij->i", d, d).max()))
+
+
 class TerminalVelocitySolver:
     """Terminal-velocity solves along a trajectory, reusing what is still valid.
 
@@ -577,7 +583,7 @@ class TerminalVelocitySolver:
         comps = _components(positions, self.settings.planar)
         key = (None if cell is None else tuple(cell), comps, positions.shape[0])
         stale = (self._far_inverse is None or key != self._key or self.refresh == 0.0
-                 or np.abs(positions - self._ref).max() > self.refresh)
+                 or _max_displacement(positions, self._ref) > self.refresh)
         if stale:
             try:
                 self._far_inverse = far_field_resistance(positions, cell, self.settings, comps)
