@@ -104,10 +104,12 @@ def velocity_error(atoms, knobs, ref_v, chol):
         first_x, first_factor = solver._last_x, solver._factor
     if refresh > 0:
         # far field built where the spheres were a displacement `refresh` ago (worst case:
-        # every sphere moved the full refresh distance along its own velocity direction)
+        # every sphere moved the full refresh distance along its own velocity direction;
+        # 0.999 of it, so that the solve below still reuses that far field)
         u = atoms.get_velocities()
         speed = np.linalg.norm(u, axis=1, keepdims=True)
-        back = pos - refresh * np.divide(u, speed, out=np.zeros_like(u), where=speed > 0)
+        back = pos - 0.999 * refresh * np.divide(u, speed, out=np.zeros_like(u),
+                                                 where=speed > 0)
         back[fixed] = pos[fixed]
         # displaced copies may touch: this is a probe of M at stale positions, not a state
         solver.solve(back, cell, fixed, flow=FLOW, check=False)
