@@ -203,6 +203,12 @@ def pairs_within(positions, cell, cutoff, *, self_images=True):
     return _pairs_within(pos, lengths, True, float(cutoff), bool(self_images))
 
 
+def max_displacement(positions, reference):
+    """Largest Euclidean displacement [a] of a sphere between two ``(N, 3)`` arrays."""
+    d = np.asarray(positions, float) - reference
+    return float(np.sqrt(np.einsum("ij,ij->i", d, d).max()))
+
+
 class VerletPairs:
     """Pairs within ``cutoff`` along a trajectory, from a list built at ``cutoff + skin``.
 
@@ -248,8 +254,7 @@ class VerletPairs:
         # the Euclidean displacement of each sphere (not its largest coordinate): two
         # spheres closing by less than the skin stay inside the candidate range
         if (self._ref is None or key != self._key
-                or np.einsum("ij,ij->i", pos - self._ref, pos - self._ref).max()
-                > 0.25 * self.skin * self.skin):
+                or max_displacement(pos, self._ref) > 0.5 * self.skin):
             ii, jj, rv = pairs_within(pos, cell, self.cutoff + self.skin,
                                       self_images=self.self_images)
             # the image shift of each candidate: r_vec = x_i - x_j + shift

@@ -25,7 +25,7 @@ from .ewald import free_space_mobility, periodic_mobility
 from .planar_table import planar_periodic_mobility
 from .iterative import cholesky_factor, cholesky_solve, preconditioned_cg
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_matrix
-from .pairs import VerletPairs
+from .pairs import VerletPairs, max_displacement
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
 PLANAR_TOL = 1e-12
@@ -467,11 +467,6 @@ def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, 
 LINEAR_SOLVERS = ("direct", "mixed", "cg")
 
 
-def _max_displacement(positions, reference):
-    """Largest Euclidean displacement [a] of a sphere between two ``(N, 3)`` arrays."""
-    d = positions - reference
-    return float(np.sqrt(np.einsum("ij,ij->i", d, d).max()))
-
 
 class TerminalVelocitySolver:
     """Terminal-velocity solves along a trajectory, reusing what is still valid.
@@ -583,7 +578,7 @@ class TerminalVelocitySolver:
         comps = _components(positions, self.settings.planar)
         key = (None if cell is None else tuple(cell), comps, positions.shape[0])
         stale = (self._far_inverse is None or key != self._key or self.refresh == 0.0
-                 or _max_displacement(positions, self._ref) > self.refresh)
+                 or max_displacement(positions, self._ref) > self.refresh)
         if stale:
             try:
                 self._far_inverse = far_field_resistance(positions, cell, self.settings, comps)
