@@ -92,6 +92,7 @@ __all__ = [
     "free_flight",
     "advance_with_collisions",
     "find_overlaps",
+    "as_load_direction",
     "EVENT_EXCHANGE",
     "EVENT_CONSTRAINT",
     "EVENT_CASCADE",
@@ -1932,6 +1933,19 @@ def _as_cell(cell, contact):
     return np.ascontiguousarray(L), True
 
 
+def as_load_direction(load_direction):
+    """Validated load direction for :func:`advance_with_collisions`, shape ``(3,)``.
+
+    Raises ``ValueError`` unless it is a finite, non-zero 3-vector (its length does not
+    matter).
+    """
+    load = np.asarray(load_direction, dtype=float).reshape(-1)
+    if load.shape != (3,) or not np.isfinite(load).all() or not (load != 0).any():
+        raise ValueError(f"load_direction must be a finite non-zero 3-vector, got "
+                         f"{load_direction!r}")
+    return np.ascontiguousarray(load)
+
+
 def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact=2.0,
                             overlap_tol=1e-9, max_events=None, record=False,
                             load_direction=None):
@@ -2050,15 +2064,10 @@ def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact
     max_events = int(max_events)
     if max_events < 0:
         raise ValueError(f"max_events must be >= 0, got {max_events}")
-    load = np.zeros(3)
-    if load_direction is not None:
-        load = np.asarray(load_direction, dtype=float).reshape(-1)
-        if load.shape != (3,) or not np.isfinite(load).all() or not (load != 0).any():
-            raise ValueError(f"load_direction must be a finite non-zero 3-vector, got "
-                             f"{load_direction!r}")
+    load = np.zeros(3) if load_direction is None else as_load_direction(load_direction)
     Xo, Uo, cnt, max_ov, capped, projected, log_t, log_ij = _step_kernel(
         X, U, V, fixed, L, periodic, dt, stokes, contact, overlap_tol, max_events,
-        bool(record), np.ascontiguousarray(load))
+        bool(record), load)
     log = None
     if record:
         log = np.zeros(len(log_t), dtype=[("time", "f8"), ("i", "i8"), ("j", "i8"),

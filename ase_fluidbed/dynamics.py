@@ -15,7 +15,7 @@ import numpy as np
 from ase.md.md import MolecularDynamics
 
 from .analysis.observables import kinetic_energy, mean_height
-from .collisions import advance_with_collisions
+from .collisions import advance_with_collisions, as_load_direction
 from .spheres import fixed_mask, periodic_lengths
 
 
@@ -108,11 +108,7 @@ class EffectiveStokesDynamics(MolecularDynamics):
             if g is None or not np.isfinite(float(g)) or float(g) == 0.0:
                 return None
             return np.array([0.0, 0.0, float(np.sign(float(g)))])
-        d = np.asarray(load_direction, float).reshape(-1)
-        if d.shape != (3,) or not np.isfinite(d).all() or not (d != 0).any():
-            raise ValueError(f"load_direction must be a finite non-zero 3-vector, got "
-                             f"{load_direction!r}")
-        return d
+        return as_load_direction(load_direction)
 
     def todict(self):
         d = super().todict()
