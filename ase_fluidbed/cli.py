@@ -52,12 +52,12 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
                         "factorization (cg)")
     h.add_argument("--cg-tol", type=float, default=d["cg_tol"],
                    help="relative residual at which the conjugate gradients of "
-                        "--linear-solver cg stop; default 1e-8")
+                        "--linear-solver mixed or cg stop; default 1e-8")
     h.add_argument("--far-field-precision", choices=("double", "single"),
                    default=d["far_field_precision"],
                    help="arithmetic of the far-field inversion (M_inf)^-1: single is ~2x "
-                        "faster at an error of ~1e-5 relative (benchmarks/"
-                        "bench_performance.py); default double")
+                        "faster, velocity error 2.6e-6 of max |V| on the paper's bed "
+                        "(benchmarks/bench_performance.py); default double")
     s = p.add_argument_group("scene")
     s.add_argument("--scene", default="paper_bed",
                    help="scene name; 'paper_bed' = 256 mobile + 10 fixed spheres, cell "
