@@ -242,3 +242,34 @@ def test_far_field_refresh_counts_the_euclidean_displacement():
     pos[1, [0, 2]] += 0.02
     solver.solve(pos, cell, fixed, flow=0.3)
     assert solver.builds == 2  # 0.113 > 0.1 (its largest coordinate moved only 0.08)
+
+
+@pytest.mark.parametrize("precision, rtol", [("double", 1e-12), ("single", 1e-4)])
+def test_cholesky_factor_is_the_upper_factor_of_the_upper_triangle(precision, rtol):
+    # the factorization runs as a lower one on the column-major transpose; what it returns
+    # must still be U with a = U^T U, read from a's upper triangle only
+    rng = np.random.default_rng(11)
+    a = _spd(70, rng, cond=1e3)
+    garbage = a + np.tril(rng.standard_normal((70, 70)), -1)  # lower triangle not read
+    u = cholesky_factor(garbage, precision)
+    up = np.triu(u).astype(float)
+    np.testing.assert_allclose(up.T @ up, a, rtol=0, atol=rtol * np.abs(a).max())
+    np.testing.assert_allclose(np.diag(u), np.diag(np.linalg.cholesky(a).T), rtol=rtol)
+    b = rng.standard_normal(70)
+    np.testing.assert_allclose(cholesky_solve(u, b), np.linalg.solve(a, b),
+                               rtol=0, atol=1e3 * rtol * np.abs(np.linalg.solve(a, b)).max())
+
+
+@pytest.mark.parametrize("dtype, rtol", [(np.float64, 1e-11), (np.float32, 1e-4)])
+def test_spd_inverse_reads_the_upper_triangle_only(dtype, rtol):
+    from ase_fluidbed.hydro.resistance import _spd_inverse
+
+    rng = np.random.default_rng(12)
+    a = _spd(60, rng, cond=1e2)
+    garbage = a + np.tril(rng.standard_normal((60, 60)), -1)
+    inv = _spd_inverse(garbage, "a test matrix", dtype)
+    assert inv.dtype == np.float64
+    np.testing.assert_array_equal(inv, inv.T)
+    np.testing.assert_allclose(inv @ a, np.eye(60), rtol=0, atol=rtol * 1e2)
+    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+        _spd_inverse(-a, "a test matrix")

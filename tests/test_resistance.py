@@ -158,3 +158,31 @@ def test_bad_input_messages():
         HydroSettings(far_field="fmm")
     with pytest.raises(TypeError):
         HydroSettings(unknown_knob=1)
+
+
+def test_planar_table_upper_triangle_is_that_of_the_full_matrix():
+    # the inversion path fills only the upper triangle (row-wise writes); it must be the
+    # same numbers as the symmetric matrix, and the lower triangle must stay finite (zero)
+    rng = np.random.default_rng(21)
+    pos = _planar_bed(rng, 40, zmax=25.0)
+    full = planar_periodic_mobility(pos, PAPER_CELL, tol=1e-8, spacing=0.1)
+    upper = planar_periodic_mobility(pos, PAPER_CELL, tol=1e-8, spacing=0.1, upper_only=True)
+    np.testing.assert_array_equal(full, full.T)
+    np.testing.assert_array_equal(np.triu(upper), np.triu(full))
+    assert not np.tril(upper, -1).any()
+
+
+def test_lubrication_coefficients_equal_two_body_minus_rpy_inverse():
+    # the jitted pair kernel against the same formula composed from the public numpy
+    # functions: J&O at max(s, 2 + min_gap) minus the two-sphere RPY inverse at s
+    from ase_fluidbed.hydro.lubrication import lubrication_coefficients
+    from ase_fluidbed.hydro.rpy import rpy_pair_coefficients
+
+    s = np.concatenate([2.0 + np.logspace(-9, 0.6, 300), [1.9999995, 2.0, 5.9]])
+    min_gap = 1e-6
+    x11, x12, y11, y12 = two_body_resistance(np.maximum(s, 2.0 + min_gap))
+    m_par, m_perp = rpy_pair_coefficients(s)
+    d_par, d_perp = 1 / (1 - m_par ** 2), 1 / (1 - m_perp ** 2)
+    expected = np.stack([x11 - d_par, x12 + m_par * d_par, y11 - d_perp, y12 + m_perp * d_perp])
+    got = lubrication_coefficients(s, min_gap=min_gap)
+    np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-15)

@@ -17,33 +17,42 @@ from scipy.linalg import lapack
 def cholesky_factor(a, precision="double"):
     """Upper Cholesky factor ``U`` (``a = U^T U``) of an SPD matrix, shape ``(n, n)``.
 
-    ``precision="single"`` factorizes a float32 copy (LAPACK ``spotrf``, ~1.6x faster at
-    n ~ 500 here): good enough as a preconditioner, where only the iteration count
-    depends on it, as long as ``cond(a) * 6e-8 << 1``.  Raises
-    ``numpy.linalg.LinAlgError`` when ``a`` is not positive definite (in that precision).
+    Reads the upper triangle of ``a`` (LAPACK ``potrf``).  ``precision="single"``
+    factorizes a float32 copy (``spotrf``, ~1.8x faster at n ~ 500 here): good enough as
+    a preconditioner, where only the iteration count depends on it, as long as
+    ``cond(a) * 6e-8 << 1``.  Raises ``numpy.linalg.LinAlgError`` when ``a`` is not
+    positive definite (in that precision).
+
+    The factorization runs as the *lower* ``L L^T`` of the column-major copy of ``a^T``
+    (the same numbers: ``a``'s upper triangle) and returns ``U = L^T`` as a row-major view:
+    OpenBLAS's lower column-major ``potrf`` is ~1.4x faster than the upper one on the
+    row-major array at n = 512 (1.5 against 2.1 ms double, 0.85 against 1.7 ms single,
+    ``benchmarks/bench_performance.py`` machine), and the copy into column-major order is
+    the one ``potrf`` makes of a row-major input anyway.
     """
-    if precision == "single":
-        u, info = lapack.spotrf(np.asarray(a, np.float32), lower=0, clean=0, overwrite_a=1)
-    elif precision == "double":
-        u, info = lapack.dpotrf(a, lower=0, clean=0, overwrite_a=0)
-    else:
+    if precision not in ("double", "single"):
         raise ValueError(f"precision must be 'double' or 'single', got {precision!r}")
+    dtype = np.float32 if precision == "single" else np.float64
+    lt = np.array(np.asarray(a).T, dtype=dtype, order="F")
+    potrf = lapack.spotrf if precision == "single" else lapack.dpotrf
+    low, info = potrf(lt, lower=1, clean=0, overwrite_a=1)
     if info != 0:
         raise np.linalg.LinAlgError(
             f"matrix is not positive definite ({precision} precision potrf info = {info})")
-    return u
+    return low.T
 
 
 def cholesky_solve(u, b):
     """Solve ``U^T U x = b`` for the factor of :func:`cholesky_factor`; ``b`` shape ``(n,)``.
 
-    Solves in the factor's precision; returns float64.
+    Solves in the factor's precision; returns float64.  ``u.T`` is handed to LAPACK as the
+    lower factor, which is column-major (no copy) for the factors of :func:`cholesky_factor`.
     """
     if u.dtype == np.float32:
-        x, info = lapack.spotrs(u, np.asarray(b, np.float32), lower=0)
+        x, info = lapack.spotrs(u.T, np.asarray(b, np.float32), lower=1)
         x = x.astype(np.float64)
     else:
-        x, info = lapack.dpotrs(u, b, lower=0)
+        x, info = lapack.dpotrs(u.T, b, lower=1)
     if info != 0:  # pragma: no cover - only for malformed arguments
         raise ValueError(f"LAPACK potrs failed (info = {info})")
     return x

@@ -40,8 +40,8 @@ import numba as nb
 import numpy as np
 
 from .pairs import pairs_within
-from .rpy import rpy_pair_coefficients
-from .two_body import two_body_resistance, two_body_rigid_sums
+from .rpy import rpy_fg, rpy_pair_coefficients
+from .two_body import _resistance_point, point_tables, two_body_rigid_sums
 from .validation import raise_overlaps
 
 DEFAULT_CUTOFF = 4.0
@@ -64,15 +64,38 @@ def lubrication_coefficients(s, *, min_gap=DEFAULT_MIN_GAP):
     ndarray, shape (4, K)
         ``X11, X12, Y11, Y12`` of ``R_2B - (M_2B^inf)^-1`` [6 pi mu a].
     """
-    s = np.asarray(s, float)
-    s_eff = np.maximum(s, 2.0 + min_gap)
-    x11, x12, y11, y12 = two_body_resistance(s_eff)
-    # The far-field inverse is taken at the *true* separation so it cancels exactly
-    # what M^inf (built at the true positions, overlap-regularized) contains.
-    m_par, m_perp = rpy_pair_coefficients(s)
-    dpar = 1.0 / (1.0 - m_par * m_par)
-    dperp = 1.0 / (1.0 - m_perp * m_perp)
-    return np.stack([x11 - dpar, x12 + m_par * dpar, y11 - dperp, y12 + m_perp * dperp])
+    s = np.ascontiguousarray(s, dtype=float).ravel()
+    out = np.empty((4, s.size))
+    _distinct_pair_coefficients(s, np.arange(s.size), float(min_gap), *point_tables(), out)
+    return out
+
+
+@nb.njit(cache=True)
+def _distinct_pair_coefficients(s, cols, min_gap, coef, tail, values, u0, h, at_contact,
+                                x_switch, out):
+    """``out[:, p]`` = the lubrication functions of pair ``p = cols[q]`` at separation ``s[p]``.
+
+    ``R_2B`` at ``max(s, 2 + min_gap)`` (Jeffrey & Onishi 1984, :mod:`.two_body`) minus the
+    two-sphere RPY inverse ``1 / (1 - m^2)`` (along: ``-m / (1 - m^2)`` for the coupling)
+    at the *true* separation, so that it cancels exactly what ``M^inf`` (built at the true
+    positions, overlap-regularized) contains.
+    """
+    ser = np.empty((coef.shape[0], 1))
+    for q in range(cols.size):
+        p = cols[q]
+        r = s[p]
+        xi = max(r, 2.0 + min_gap) - 2.0
+        x11, x12, y11, y12 = _resistance_point(xi, coef, tail, values, u0, h, at_contact,
+                                               x_switch, ser)
+        f, g = rpy_fg(r)
+        m_par = f + g
+        m_perp = f
+        dpar = 1.0 / (1.0 - m_par * m_par)
+        dperp = 1.0 / (1.0 - m_perp * m_perp)
+        out[0, p] = x11 - dpar
+        out[1, p] = x12 + m_par * dpar
+        out[2, p] = y11 - dperp
+        out[3, p] = y12 + m_perp * dperp
 
 
 def self_image_coefficients(s):
@@ -176,8 +199,7 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
     if overlap_tol is not None:
         raise_overlaps(ii[~own], jj[~own], s[~own], overlap_tol)
     coef = np.zeros((4, ii.size))
-    if np.any(~own):
-        coef[:, ~own] = lubrication_coefficients(s[~own], min_gap=min_gap)
+    _distinct_pair_coefficients(s, np.flatnonzero(~own), float(min_gap), *point_tables(), coef)
     if np.any(own):
         # every sphere has the same images (same lattice vectors): evaluate each distinct
         # distance once — the two-body series near contact is the costly part

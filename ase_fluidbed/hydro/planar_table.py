@@ -84,9 +84,11 @@ class PlanarTable:
 
     Attributes
     ----------
-    values : ndarray, shape (3, nx + 3, nz + 3)
+    values : ndarray, shape (nx + 3, nz + 3, 3)
         ``T_xx, T_xz, T_zz`` [1/(6 pi mu a)] on nodes ``x_i = (i - 1) hx``,
         ``z_j = (j - 1) hz`` (one padding node beyond each end for the 4-point stencil).
+        The three components of a node are adjacent: a 4 x 4 stencil reads 4 runs of 12
+        numbers (8 cache lines) instead of 12 runs of 4.
     hx, hz : float
         Grid spacings [a]; ``nx hx = Lx/2``, ``nz hz = Lz/2``.
     self_xx, self_zz : float
@@ -148,7 +150,7 @@ def planar_table(cell, tol=1e-10, spacing=DEFAULT_SPACING):
     if k.shape[0]:
         self_xx += float(np.sum(m * (1 - k[:, 0] ** 2 / k2)))
         self_zz += float(np.sum(m * (1 - k[:, 2] ** 2 / k2)))
-    values = np.ascontiguousarray(vals.T.reshape(3, nx + 3, nz + 3))
+    values = np.ascontiguousarray(vals.reshape(nx + 3, nz + 3, 3))
     values.setflags(write=False)
     return PlanarTable(values, hx, hz, float(self_xx), float(self_zz),
                        tuple(map(float, cell)), float(tol), float(spacing))
@@ -164,15 +166,24 @@ def _lagrange4(t, w):
 
 @nb.njit(cache=True, parallel=True)
 def _planar_mobility_from_table(pos, lengths, values, hx, hz, self_xx, self_zz, out):
+    """Fill the upper block triangle (``i <= j``) of ``out`` (N, 2, N, 2).
+
+    Only the upper triangle: its writes run along rows, where the mirrored writes of
+    a full matrix stride down columns (about half of the build's time, out of cache,
+    for the paper's bed); the inversion reads only this triangle.
+    """
     n = pos.shape[0]
-    nxg = values.shape[1] - 3
-    nzg = values.shape[2] - 3
+    nxg = values.shape[0] - 3
+    nzg = values.shape[1] - 3
+    ilx, ilz = 1.0 / lengths[0], 1.0 / lengths[2]
+    ihx, ihz = 1.0 / hx, 1.0 / hz
     half = (n + 1) // 2
     for t in nb.prange(half):
         wx = np.empty(4)
         wz = np.empty(4)
         tt = np.int64(t)
         for which in range(2):
+            # rows t and n-1-t together: every thread gets the same amount of the triangle
             i = tt if which == 0 else n - 1 - tt
             if which == 1 and i == tt:
                 break
@@ -180,22 +191,17 @@ def _planar_mobility_from_table(pos, lengths, values, hx, hz, self_xx, self_zz, 
             out[i, 1, i, 1] = self_zz
             out[i, 0, i, 1] = 0.0
             out[i, 1, i, 0] = 0.0
+            xi = pos[i, 0]
+            zi = pos[i, 2]
             for j in range(i + 1, n):
-                dx = pos[i, 0] - pos[j, 0]
-                dz = pos[i, 2] - pos[j, 2]
-                dx -= lengths[0] * np.rint(dx / lengths[0])
-                dz -= lengths[2] * np.rint(dz / lengths[2])
-                sgn = 1.0
-                ax = dx
-                az = dz
-                if ax < 0.0:
-                    ax = -ax
-                    sgn = -sgn
-                if az < 0.0:
-                    az = -az
-                    sgn = -sgn
-                fx = ax / hx
-                fz = az / hz
+                dx = xi - pos[j, 0]
+                dz = zi - pos[j, 2]
+                dx -= lengths[0] * np.rint(dx * ilx)
+                dz -= lengths[2] * np.rint(dz * ilz)
+                # T_xx, T_zz even and T_xz odd in dx and in dz: read the (|dx|, |dz|) quadrant
+                sgn = 1.0 if (dx < 0.0) == (dz < 0.0) else -1.0
+                fx = abs(dx) * ihx
+                fz = abs(dz) * ihz
                 ix = min(int(fx), nxg - 1)
                 iz = min(int(fz), nzg - 1)
                 _lagrange4(fx - ix, wx)
@@ -204,31 +210,40 @@ def _planar_mobility_from_table(pos, lengths, values, hx, hz, self_xx, self_zz, 
                 txz = 0.0
                 tzz = 0.0
                 for a in range(4):
+                    sxx = 0.0
+                    sxz = 0.0
+                    szz = 0.0
                     for b in range(4):
-                        w = wx[a] * wz[b]
-                        txx += w * values[0, ix + a, iz + b]
-                        txz += w * values[1, ix + a, iz + b]
-                        tzz += w * values[2, ix + a, iz + b]
+                        sxx += wz[b] * values[ix + a, iz + b, 0]
+                        sxz += wz[b] * values[ix + a, iz + b, 1]
+                        szz += wz[b] * values[ix + a, iz + b, 2]
+                    txx += wx[a] * sxx
+                    txz += wx[a] * sxz
+                    tzz += wx[a] * szz
                 txz *= sgn
                 # the direct n = 0 term, exact (regularized if overlapping)
                 r2 = dx * dx + dz * dz
                 r = math.sqrt(r2)
                 f, g = rpy_fg(r)
                 g /= r2
-                mxx = txx + f + g * dx * dx
+                out[i, 0, j, 0] = txx + f + g * dx * dx
                 mxz = txz + g * dx * dz
-                mzz = tzz + f + g * dz * dz
-                out[i, 0, j, 0] = mxx
-                out[j, 0, i, 0] = mxx
                 out[i, 0, j, 1] = mxz
-                out[j, 1, i, 0] = mxz
                 out[i, 1, j, 0] = mxz
-                out[j, 0, i, 1] = mxz
-                out[i, 1, j, 1] = mzz
-                out[j, 1, i, 1] = mzz
+                out[i, 1, j, 1] = tzz + f + g * dz * dz
 
 
-def planar_periodic_mobility(positions, cell, *, tol=1e-10, spacing=DEFAULT_SPACING):
+@nb.njit(cache=True)
+def mirror_upper(a):
+    """Copy the upper triangle of the square matrix ``a`` onto its lower one, in place."""
+    n = a.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            a[j, i] = a[i, j]
+
+
+def planar_periodic_mobility(positions, cell, *, tol=1e-10, spacing=DEFAULT_SPACING,
+                              upper_only=False):
     """``(x, z)`` block of the periodic RPY mobility of a planar scene, from the table.
 
     Parameters
@@ -241,6 +256,9 @@ def planar_periodic_mobility(positions, cell, *, tol=1e-10, spacing=DEFAULT_SPAC
         Ewald accuracy of the table.
     spacing : float
         Table grid spacing [a] (interpolation error ``O(spacing^4)``).
+    upper_only : bool
+        Fill only the upper triangle (what a Cholesky-based inversion reads); the lower
+        one is then zero.
 
     Returns
     -------
@@ -250,7 +268,10 @@ def planar_periodic_mobility(positions, cell, *, tol=1e-10, spacing=DEFAULT_SPAC
     pos = np.ascontiguousarray(positions, float)
     tab = planar_table(tuple(float(c) for c in cell), float(tol), float(spacing))
     n = pos.shape[0]
-    out = np.empty((n, 2, n, 2))
+    out = np.zeros((n, 2, n, 2))  # zeros: a lower triangle left alone stays finite
     _planar_mobility_from_table(pos, np.asarray(tab.cell, float), tab.values, tab.hx, tab.hz,
                                 tab.self_xx, tab.self_zz, out)
-    return out.reshape(2 * n, 2 * n)
+    out = out.reshape(2 * n, 2 * n)
+    if not upper_only:
+        mirror_upper(out)
+    return out

@@ -81,7 +81,7 @@ def far_field_method(cell, comps, settings):
     return "table" if usable and spacing is not None else "ewald"
 
 
-def _mobility(pos, cell, tol, xi, comps, settings=None):
+def _mobility(pos, cell, tol, xi, comps, settings=None, upper_only=False):
     method = "ewald" if settings is None else far_field_method(cell, comps, settings)
     if cell is None:
         if xi is not None:
@@ -89,23 +89,31 @@ def _mobility(pos, cell, tol, xi, comps, settings=None):
         return free_space_mobility(pos, components=comps)
     if method == "table":
         spacing = settings.table_spacing or table_spacing_for(settings.tol)
-        return planar_periodic_mobility(pos, cell, tol=tol, spacing=spacing)
+        return planar_periodic_mobility(pos, cell, tol=tol, spacing=spacing,
+                                        upper_only=upper_only)
     return periodic_mobility(pos, cell, tol=tol, xi=xi, components=comps)
 
 
-def _spd_inverse(a, what):
-    """Inverse of an SPD matrix via Cholesky (LAPACK potrf/potri, in ``a``'s precision)."""
-    potrf, potri = lapack.get_lapack_funcs(("potrf", "potri"), (a,))
-    c, info = potrf(a, lower=False, overwrite_a=False, clean=False)
+def _spd_inverse(a, what, dtype=None):
+    """Inverse of an SPD matrix via Cholesky (LAPACK potrf/potri in ``dtype``, default ``a``'s).
+
+    Reads ``a``'s upper triangle; returns a float64 array.  As in
+    :func:`~ase_fluidbed.hydro.iterative.cholesky_factor`, LAPACK works on the lower
+    triangle of the column-major ``a^T`` (4.2 -> 3.7 ms for the paper bed's 532 x 532
+    single-precision inversion).
+    """
+    lt = np.array(a.T, dtype=dtype, order="F")
+    potrf, potri = lapack.get_lapack_funcs(("potrf", "potri"), (lt,))
+    c, info = potrf(lt, lower=1, overwrite_a=1, clean=0)
     if info != 0:
         raise np.linalg.LinAlgError(
             f"{what} is not positive definite (Cholesky failed at column {info}); "
             "overlapping spheres or too loose an Ewald tolerance?")
-    inv, info = potri(c, lower=False, overwrite_c=True)
+    inv, info = potri(c, lower=1, overwrite_c=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"inverting {what} failed (LAPACK potri info={info})")
     out = np.empty(inv.shape)
-    _symmetric_from_upper(inv, out)
+    _symmetric_from_upper(inv.T, out)  # the lower column-major triangle, read row-major
     return out
 
 
@@ -219,10 +227,10 @@ def far_field_resistance(positions, cell, settings, comps):
 
     Inverted in ``settings.far_field_precision``; returned in double precision.
     """
-    m = _mobility(positions, cell, settings.tol, settings.xi, comps, settings)
-    if settings.far_field_precision == "single":
-        m = m.astype(np.float32)
-    return _spd_inverse(m, "the far-field mobility M^inf")
+    # the inversion reads the upper triangle only
+    m = _mobility(positions, cell, settings.tol, settings.xi, comps, settings, upper_only=True)
+    dtype = np.float32 if settings.far_field_precision == "single" else np.float64
+    return _spd_inverse(m, "the far-field mobility M^inf", dtype)
 
 
 def assemble_resistance(positions, cell, settings, comps, far_inverse=None, overlap_tol=None,

@@ -273,26 +273,31 @@ def _tables(order=DEFAULT_ORDER):
             "tail": np.max(np.abs(coef), axis=0)[::-1].cumsum()[::-1]}
 
 
+@nb.njit(cache=True, inline="always")
+def _horner_point(coef, tail, yp, out, p):
+    """``out[:, p] = sum_j coef[:, j] yp^j``, truncated where the terms vanish."""
+    nrow, J = coef.shape
+    # Points far apart need few terms: stop where tail[j] y^j < 1e-18 (tail is the
+    # non-increasing bound on the remaining coefficients).
+    nterm = J
+    if yp < 1.0:
+        w = 1.0
+        for j in range(J):
+            if tail[j] * w < 1e-18:
+                nterm = max(j, 1)
+                break
+            w *= yp
+    for r in range(nrow):
+        acc = coef[r, nterm - 1]
+        for j in range(nterm - 2, -1, -1):
+            acc = acc * yp + coef[r, j]
+        out[r, p] = acc
+
+
 @nb.njit(cache=True)
 def _horner_kernel(coef, tail, y, out):
-    nrow, J = coef.shape
     for p in range(y.size):
-        yp = y[p]
-        # Points far apart need few terms: stop where tail[j] y^j < 1e-18 (tail is the
-        # non-increasing bound on the remaining coefficients).
-        nterm = J
-        if yp < 1.0:
-            w = 1.0
-            for j in range(J):
-                if tail[j] * w < 1e-18:
-                    nterm = max(j, 1)
-                    break
-                w *= yp
-        for r in range(nrow):
-            acc = coef[r, nterm - 1]
-            for j in range(nterm - 2, -1, -1):
-                acc = acc * yp + coef[r, j]
-            out[r, p] = acc
+        _horner_point(coef, tail, y[p], out, p)
 
 
 def _horner(coef, tail, y):
@@ -314,24 +319,30 @@ _TABLE_U_MIN = math.log(1e-15)
 _TABLE_H = 0.001
 
 
+@nb.njit(cache=True, inline="always")
+def _interp_point(values, u0, h, up, out, p):
+    """``out[:, p]`` = the u-table of the remainder series interpolated at ``up`` (4-point)."""
+    nrow, nu = values.shape
+    f = (up - u0) / h
+    i = int(math.floor(f))
+    if i < 1:
+        i = 1
+    if i > nu - 3:
+        i = nu - 3
+    t = f - i
+    w0 = -t * (t - 1.0) * (t - 2.0) / 6.0
+    w1 = (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0
+    w2 = -(t + 1.0) * t * (t - 2.0) / 2.0
+    w3 = (t + 1.0) * t * (t - 1.0) / 6.0
+    for r in range(nrow):
+        out[r, p] = (w0 * values[r, i - 1] + w1 * values[r, i] + w2 * values[r, i + 1]
+                     + w3 * values[r, i + 2])
+
+
 @nb.njit(cache=True)
 def _interp_series_kernel(values, u0, h, u, out):
-    nrow, nu = values.shape
     for p in range(u.size):
-        f = (u[p] - u0) / h
-        i = int(math.floor(f))
-        if i < 1:
-            i = 1
-        if i > nu - 3:
-            i = nu - 3
-        t = f - i
-        w0 = -t * (t - 1.0) * (t - 2.0) / 6.0
-        w1 = (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0
-        w2 = -(t + 1.0) * t * (t - 2.0) / 2.0
-        w3 = (t + 1.0) * t * (t - 1.0) / 6.0
-        for r in range(nrow):
-            out[r, p] = (w0 * values[r, i - 1] + w1 * values[r, i] + w2 * values[r, i + 1]
-                         + w3 * values[r, i + 2])
+        _interp_point(values, u0, h, u[p], out, p)
 
 
 _SERIES_TABLES = {}
@@ -372,52 +383,107 @@ def _series(tab, order, y, one_m_y):
     return out
 
 
+_TABLE_CONTACT = math.exp(_TABLE_U_MIN)
+
+
+@nb.njit(cache=True, inline="always")
+def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, ser):
+    """``X11A, X12A, Y11A, Y12A`` at one gap ``xi = s - 2 > 0`` (``inf`` allowed).
+
+    The matched form of the module docstring: J&O's singular parts in closed form
+    (eqs 3.17, 4.15-4.16) plus the remainder series (Horner far apart, the u-table near
+    contact); ``x_switch`` is where the logarithms change variable (``_X_SWITCH``) and
+    ``ser`` a (4, 1) scratch array.  Jitted so that the lubrication of a
+    whole pair list is one compiled loop (:mod:`.lubrication`).
+    """
+    s = 2.0 + xi
+    x = 2.0 / s
+    y = x * x
+    near = x > x_switch
+    # 1 - x^2 = xi (4 + xi) / s^2 avoids the cancellation near contact; far away (and
+    # at s = inf) 1 - y itself is exact enough.
+    one_m_y = xi * (4.0 + xi) / (s * s) if near else 1.0 - y
+    if y < _TABLE_Y_MIN:
+        _horner_point(coef, tail, y, ser, 0)
+    elif one_m_y <= _TABLE_CONTACT:
+        # beyond the table (1 - y < 1e-15) the remainder equals its contact value to ~1e-40
+        for r in range(ser.shape[0]):
+            ser[r, 0] = at_contact[r]
+    else:
+        _interp_point(values, u0, h, math.log(one_m_y), ser, 0)
+    # logs from whichever variable is exact: xi near contact, x far away
+    if near:
+        log_1my = math.log(xi) + math.log(4.0 + xi) - 2.0 * math.log(s)   # ln(1 - x^2)
+        log_ratio = math.log(4.0 + xi) - math.log(xi)                      # ln((1+x)/(1-x))
+    else:
+        log_1my = math.log1p(-y)
+        log_ratio = 2.0 * math.atanh(x)
+    # even: J&O's X11A/Y11A closed singular part + (f0 - g1); odd: minus X12A/Y12A's
+    x11 = (X_G1 / one_m_y - X_G2 * log_1my - X_G3 * one_m_y * log_1my + (1.0 - X_G1)
+           + ser[0, 0])
+    x12 = -(X_G1 * x / one_m_y + (X_G2 + X_G3 * one_m_y) * log_ratio + 2.0 * X_G3 * x
+            + x * ser[1, 0])
+    y11 = (Y_G1 / one_m_y - Y_G2 * log_1my - Y_G3 * one_m_y * log_1my + (1.0 - Y_G1)
+           + ser[2, 0])
+    y12 = -(Y_G1 * x / one_m_y + (Y_G2 + Y_G3 * one_m_y) * log_ratio + 2.0 * Y_G3 * x
+            + x * ser[3, 0])
+    return x11, x12, y11, y12
+
+
+@nb.njit(cache=True)
+def _resistance_kernel(xi, coef, tail, values, u0, h, at_contact, x_switch, out):
+    ser = np.empty((coef.shape[0], 1))
+    for p in range(xi.size):
+        x11, x12, y11, y12 = _resistance_point(xi[p], coef, tail, values, u0, h, at_contact,
+                                               x_switch, ser)
+        out[0, p] = x11
+        out[1, p] = x12
+        out[2, p] = y11
+        out[3, p] = y12
+
+
+@lru_cache(maxsize=4)
+def _point_arrays(order):
+    tab = _tables(order)
+    values, u0, at_contact = _series_table(order)
+    return (np.ascontiguousarray(tab["coef"]), np.ascontiguousarray(tab["tail"]), values,
+            float(u0), float(_TABLE_H), np.ascontiguousarray(at_contact))
+
+
+def point_tables(order=DEFAULT_ORDER):
+    """The arguments of :func:`_resistance_point` after ``xi`` (bar the scratch array).
+
+    The switch ``_X_SWITCH`` is read here, at call time, not compiled into the kernel.
+    """
+    return _point_arrays(int(order)) + (float(_X_SWITCH),)
+
+
 def _evaluate(xi, order=DEFAULT_ORDER, rigid=False):
     """Core evaluation on gaps ``xi = s - 2 >= 0`` (flat float array, validated by caller)."""
+    if not rigid:
+        out = np.empty((4, xi.size))
+        if xi.size:
+            _resistance_kernel(np.ascontiguousarray(xi, dtype=float), *point_tables(order),
+                               out)
+        return out[0], out[1], out[2], out[3]
     tab = _tables(order)
     s = 2.0 + xi
     x = 2.0 / s
     y = x * x
     near = x > _X_SWITCH
-    # 1 - x^2 = xi (4 + xi) / s^2 avoids the cancellation near contact; far away (and
-    # at s = inf) 1 - y itself is exact enough.
     one_m_y = np.where(near, xi * (4.0 + xi) / np.where(near, s * s, 1.0), 1.0 - y)
     series = _series(tab, order, y, one_m_y)           # (4, n): Xe, Xo/x, Ye, Yo/x
-    (xg1, xg2, xg3), (yg1, yg2, yg3) = (X_G1, X_G2, X_G3), (Y_G1, Y_G2, Y_G3)
-    if rigid:
-        # X11A + X12A: the closed forms combine to g1/(1+x) - 2 g2 ln(1+x)
-        # - g3 [2 (1-x^2) ln(1+x) + 2x], all regular at x = 1 (the singular
-        # pieces cancel identically), so this is valid at contact.
-        l1p = np.log1p(x)
-        out = []
-        for (g1, g2, g3), ev, od in (((xg1, xg2, xg3), series[0], series[1]),
-                                    ((yg1, yg2, yg3), series[2], series[3])):
-            closed = (g1 / (1.0 + x) - 2.0 * g2 * l1p - g3 * (2.0 * one_m_y * l1p + 2.0 * x)
-                      + (1.0 - g1))
-            out.append(closed + ev - x * od)
-        return out[0], out[1]
-
-    # logs from whichever variable is exact: xi near contact, x far away
-    log_1my = np.empty_like(x)        # ln(1 - x^2)
-    log_ratio = np.empty_like(x)      # ln((1 + x)/(1 - x)) = ln((s + 2)/xi)
-    xin, sn = xi[near], s[near]
-    log_1my[near] = np.log(xin) + np.log(4.0 + xin) - 2.0 * np.log(sn)
-    log_ratio[near] = np.log(4.0 + xin) - np.log(xin)
-    xf = x[~near]
-    log_1my[~near] = np.log1p(-xf * xf)
-    log_ratio[~near] = 2.0 * np.arctanh(xf)
-
-    def even_closed(g1, g2, g3):       # J&O's X11A/Y11A closed singular part + (f0 - g1)
-        return g1 / one_m_y - g2 * log_1my - g3 * one_m_y * log_1my + (1.0 - g1)
-
-    def odd_closed(g1, g2, g3):        # minus X12A/Y12A closed singular part
-        return g1 * x / one_m_y + (g2 + g3 * one_m_y) * log_ratio + 2.0 * g3 * x
-
-    x11 = even_closed(xg1, xg2, xg3) + series[0]
-    x12 = -(odd_closed(xg1, xg2, xg3) + x * series[1])
-    y11 = even_closed(yg1, yg2, yg3) + series[2]
-    y12 = -(odd_closed(yg1, yg2, yg3) + x * series[3])
-    return x11, x12, y11, y12
+    # X11A + X12A: the closed forms combine to g1/(1+x) - 2 g2 ln(1+x)
+    # - g3 [2 (1-x^2) ln(1+x) + 2x], all regular at x = 1 (the singular
+    # pieces cancel identically), so this is valid at contact.
+    l1p = np.log1p(x)
+    out = []
+    for (g1, g2, g3), ev, od in (((X_G1, X_G2, X_G3), series[0], series[1]),
+                                ((Y_G1, Y_G2, Y_G3), series[2], series[3])):
+        closed = (g1 / (1.0 + x) - 2.0 * g2 * l1p - g3 * (2.0 * one_m_y * l1p + 2.0 * x)
+                  + (1.0 - g1))
+        out.append(closed + ev - x * od)
+    return out[0], out[1]
 
 
 def _as_gap_array(s, name, allow_contact):
