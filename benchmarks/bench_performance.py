@@ -12,7 +12,12 @@ For each knob — Ewald accuracy ``tol``, lubrication range ``lub_cutoff``, mini
     simulated time unit.
 
 Every time is also given as a ratio to one 798 x 798 LAPACK Cholesky timed in the same
-run.  Short runs are chaotic: after the decorrelation time two settings differ by
+run.  The cost of every setting is measured twice: in the run of (b), shortly after the
+flow is switched on, when the bed is still expanding and the spheres move slowly, and in
+the *developed* bubbling bed (the quick grid's (0.3, 10) point at t = 1000 a/U0,
+``results/state_u0.3_St10_t1000.npz``), where a long run spends its time: there the
+spheres move faster and reused far fields are rebuilt several times as often.  The
+recommendation weighs the developed-bed cost.  Short runs are chaotic: after the decorrelation time two settings differ by
 trajectory divergence as well as by their systematic error, so (b) reports the
 difference of time averages together with the reference run's own block-error of those
 averages (a difference below that error is not resolved).
@@ -69,6 +74,9 @@ CHUNK_STEPS = 20
 # velocities of a fixed configuration within VEL_TOL (relative to max |V|)
 OBS_TOL = 0.01
 VEL_TOL = 0.02
+# the developed bed, where the cost of a setting is also measured (chunks of CHUNK_STEPS)
+DEVELOPED_STATE = RESULTS / "state_u0.3_St10_t1000.npz"
+DEVELOPED_CHUNKS = 6
 # settings whose cost is within this fraction of the cheapest count as equally cheap
 # (timings on a shared machine move by ~5-10 %): the most accurate of them is taken
 COST_TIE = 0.05
@@ -174,6 +182,34 @@ def short_run(state, knobs, dt, t_run, chunk=None):
                 E_series=e.tolist(), H_series=h.tolist(), chunk_per_cholesky=ratios)
 
 
+def developed_cost(knobs, dt, chunks=DEVELOPED_CHUNKS):
+    """Cost per step of ``knobs`` in the developed bed, in chunks each against its own
+    Cholesky unit; ``None`` when the state file is missing."""
+    if not DEVELOPED_STATE.exists():
+        return None
+    z = np.load(DEVELOPED_STATE)
+    atoms = paper_bed()
+    atoms.positions = z["positions"]
+    atoms.set_velocities(z["velocities"])
+    atoms.calc = StokesianCalculator(flow=float(z["flow"]), **knobs)
+    dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=float(z["stokes"]))
+    dyn.run(5)  # compile and fill the caches
+    ratios, times = [], []
+    for _ in range(chunks):
+        unit = cholesky_unit(repeat=5)
+        t0 = time.perf_counter()
+        dyn.run(CHUNK_STEPS)
+        t = (time.perf_counter() - t0) / CHUNK_STEPS
+        times.append(t)
+        ratios.append(t / unit)
+    s = atoms.calc.solver
+    return dict(step_per_cholesky=float(np.median(ratios)),
+                quartiles=[float(np.percentile(ratios, 25)), float(np.percentile(ratios, 75))],
+                seconds_per_step=float(np.median(times)),
+                time_units_per_wall_second=float(dt / np.median(times)),
+                builds=s.builds, solves=s.solves, chunks=chunks, chunk_steps=CHUNK_STEPS)
+
+
 def _fmt(value):
     return value if isinstance(value, str) else f"{value:g}"
 
@@ -238,12 +274,16 @@ def main():
                 if knob != "dt" else (float("nan"), float("nan"), float("nan"), {})
             run = short_run(state, knobs, dt, t_run, chunk=CHUNK_STEPS)
             step_chol = float(np.median(run["chunk_per_cholesky"]))
+            dev = developed_cost(dict(knobs), dt, chunks=4 if args.quick else DEVELOPED_CHUNKS)
             row = dict(value=val, velocity_error=verr, solve_seconds=vt, solve_per_cholesky=vt_ratio,
                        seconds_per_time_unit=run["seconds_per_time_unit"],
                        seconds_per_step=run["seconds_per_step"],
                        step_per_cholesky=step_chol,
                        time_unit_per_cholesky=step_chol / dt,
                        builds=run["builds"], solves=run["solves"],
+                       developed=dev,
+                       developed_time_unit_per_cholesky=(dev["step_per_cholesky"] / dt
+                                                         if dev else None),
                        E_rel=rel(run["E_mean"], ref_run["E_mean"]),
                        H_rel=rel(run["H_mean"], ref_run["H_mean"]),
                        V_H_rel=rel(run["V_H"], ref_run["V_H"]),
@@ -252,25 +292,32 @@ def main():
                        **{"probe_" + k: v for k, v in extra.items()})
             rows.append(row)
             print(f"  {knob}={_fmt(val):<8s} dV/V {verr:9.2e}  step {row['seconds_per_step'] * 1e3:7.2f} ms "
-                  f"({row['step_per_cholesky']:5.2f} Chol)  {row['seconds_per_time_unit']:6.2f} s/time"
+                  f"({row['step_per_cholesky']:5.2f} Chol; developed bed "
+                  f"{dev['step_per_cholesky'] if dev else float('nan'):5.2f})  "
+                  f"{row['seconds_per_time_unit']:6.2f} s/time"
                   f"  dE {row['E_rel']:7.2%} dH {row['H_rel']:7.2%} dV_H {row['V_H_rel']:7.2%}")
         payload["knobs"][knob] = rows
     # recommended: per knob, among the settings with every observable within OBS_TOL and
     # dV/V below VEL_TOL, the cheapest per simulated time (in Cholesky units, chunk
-    # medians); settings within COST_TIE of it tie and the most accurate of them is taken.
-    # "fastest": the cheapest of them, ties or not (what the measured costs favour).
+    # medians; in the developed bed when it was measured, which is where long runs spend
+    # their time); settings within COST_TIE of it tie and the most accurate of them is
+    # taken.  "fastest": the cheapest of them, ties or not (what the measured costs favour).
     rec, fast = {}, {}
+
+    def cost(r):
+        dev = r.get("developed_time_unit_per_cholesky")
+        return r["time_unit_per_cholesky"] if dev is None else dev
+
     for knob, rows in payload["knobs"].items():
         ok = [r for r in rows if max(r["E_rel"], r["H_rel"], r["V_H_rel"]) < OBS_TOL
               and (np.isnan(r["velocity_error"]) or r["velocity_error"] < VEL_TOL)]
         if not ok:
             rec[knob] = fast[knob] = None
             continue
-        cheapest = min(ok, key=lambda r: r["time_unit_per_cholesky"])
-        tied = [r for r in ok if r["time_unit_per_cholesky"]
-                <= (1 + COST_TIE) * cheapest["time_unit_per_cholesky"]]
+        cheapest = min(ok, key=cost)
+        tied = [r for r in ok if cost(r) <= (1 + COST_TIE) * cost(cheapest)]
         best = min(tied, key=lambda r: (0.0 if np.isnan(r["velocity_error"])
-                                        else r["velocity_error"], r["time_unit_per_cholesky"]))
+                                        else r["velocity_error"], cost(r)))
         rec[knob] = best["value"]
         fast[knob] = cheapest["value"]
     payload["recommended"] = rec
@@ -284,6 +331,12 @@ def main():
               f"(median, quartiles {q[0]:.2f}-{q[1]:.2f}); {r['time_units_per_wall_second']:.3f} "
               f"a/U0 per wall second; dE {r['E_rel']:.2%} dH {r['H_rel']:.2%} "
               f"dV_H {r['V_H_rel']:.2%}")
+        d = r.get("developed")
+        if d:
+            print(f"  in the developed bed: {d['seconds_per_step'] * 1e3:.2f} ms/step = "
+                  f"{d['step_per_cholesky']:.2f} Cholesky(798) (quartiles {d['quartiles'][0]:.2f}-"
+                  f"{d['quartiles'][1]:.2f}); far field built {d['builds']} times in "
+                  f"{d['solves']} solves; {d['time_units_per_wall_second']:.2f} a/U0 per s")
     save("bench_performance", payload)
     write_table(payload)
     plot(payload)
@@ -304,6 +357,7 @@ def combination_run(state, choice, ref_run, t_run):
         knobs["cg_tol"] = choice["cg_tol"]
     combo = short_run(state, knobs, dt, t_run, chunk=CHUNK_STEPS)
     ratios = np.array(combo["chunk_per_cholesky"])
+    developed = developed_cost(dict(knobs), dt, chunks=3 * DEVELOPED_CHUNKS)
     return dict(
         knobs=knobs, dt=dt, seconds_per_step=combo["seconds_per_step"],
         step_per_cholesky=float(np.median(ratios)),
@@ -312,7 +366,7 @@ def combination_run(state, choice, ref_run, t_run):
         chunks=len(ratios), chunk_steps=CHUNK_STEPS,
         time_units_per_wall_second=1.0 / combo["seconds_per_time_unit"],
         builds=combo["builds"], factorizations=combo["factorizations"],
-        cg_iterations=combo["cg_iterations"], solves=combo["solves"],
+        cg_iterations=combo["cg_iterations"], solves=combo["solves"], developed=developed,
         E_rel=rel(combo["E_mean"], ref_run["E_mean"]), H_rel=rel(combo["H_mean"], ref_run["H_mean"]),
         V_H_rel=rel(combo["V_H"], ref_run["V_H"]))
 
@@ -327,15 +381,21 @@ def write_table(payload):
              f"from the base {payload.get('base', {}).get('knobs')} at a time. dV/V: max |dV| "
              "/ max |V| of a fixed configuration with only this knob changed from the "
              "reference; step / Cholesky: median over chunks of "
-             f"{CHUNK_STEPS} steps, each against a Cholesky timed just before it; dE, dH, "
-             "dV_H: relative differences of the run averages.", "",
-             "| knob | value | dV/V | step / Cholesky | a/U0 per s | dE | dH | dV_H |",
-             "|---|---|---|---|---|---|---|---|"]
+             f"{CHUNK_STEPS} steps, each against a Cholesky timed just before it, in the run "
+             "(shortly after the flow is switched on) and in the developed bubbling bed (from "
+             "t = 1000 a/U0 of the quick grid's (0.3, 10) point); dE, dH, dV_H: relative "
+             "differences of the run averages.", "",
+             "| knob | value | dV/V | step / Cholesky | a/U0 per s | developed bed: step / "
+             "Cholesky | a/U0 per s | dE | dH | dV_H |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for knob, rows in payload["knobs"].items():
         for r in rows:
+            d = r.get("developed") or {}
+            dev = (f"{d['step_per_cholesky']:.2f} | {d['time_units_per_wall_second']:.2f}"
+                   if d else "- | -")
             lines.append(f"| {knob} | {_fmt(r['value'])} | {r['velocity_error']:.2e} | "
                          f"{r['step_per_cholesky']:.2f} | {1 / r['seconds_per_time_unit']:.2f} | "
-                         f"{r['E_rel']:.2%} | {r['H_rel']:.2%} | {r['V_H_rel']:.2%} |")
+                         f"{dev} | {r['E_rel']:.2%} | {r['H_rel']:.2%} | {r['V_H_rel']:.2%} |")
     for label, what in (("recommended", f"per knob the cheapest setting with observables "
                                          f"within {OBS_TOL:.0%} and dV/V < {VEL_TOL:g}, costs "
                                          f"within {COST_TIE:.0%} counting as equal and going "
@@ -353,6 +413,14 @@ def write_table(payload):
                   f"it; quartiles {q[0]:.2f}-{q[1]:.2f}), {r['time_units_per_wall_second']:.2f} "
                   f"a/U0 per wall second on one core; dE {r['E_rel']:.2%}, dH {r['H_rel']:.2%}, "
                   f"dV_H {r['V_H_rel']:.2%}."]
+        d = r.get("developed")
+        if d:
+            lines[-1] += (f" In the developed bed: {d['seconds_per_step'] * 1e3:.2f} ms/step, "
+                          f"{d['step_per_cholesky']:.2f} Cholesky(798) per step (median over "
+                          f"{d['chunks']} chunks, quartiles {d['quartiles'][0]:.2f}-"
+                          f"{d['quartiles'][1]:.2f}; far field built {d['builds']} times in "
+                          f"{d['solves']} solves), {d['time_units_per_wall_second']:.2f} a/U0 per "
+                          "wall second.")
     lines.append("")
     (RESULTS / "bench_performance.md").write_text("\n".join(lines))
 
@@ -382,6 +450,9 @@ def plot(payload):
         ax = axes[1, c]
         for key, m in (("E_rel", "o-"), ("H_rel", "s-"), ("V_H_rel", "^-")):
             ax.loglog([max(r[key], 1e-6) for r in rows], cost, m, label=key.replace("_rel", ""))
+        dev = [(r.get("developed") or {}).get("step_per_cholesky", np.nan) for r in rows]
+        ax.loglog([max(r["E_rel"], 1e-6) for r in rows], dev, "o--", mfc="none", color="C0",
+                  label="E (cost in the developed bed)")
         for r in rows:
             ax.annotate(_fmt(r["value"]), (max(r["E_rel"], 1e-6), r["step_per_cholesky"]),
                         fontsize=7)

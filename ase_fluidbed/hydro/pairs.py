@@ -263,6 +263,25 @@ class VerletPairs:
             self._key = key
             self.builds += 1
         ii, jj, shift = self._cand
-        rv = pos[ii] - pos[jj] + shift
-        keep = np.einsum("ij,ij->i", rv, rv) < self.cutoff * self.cutoff
-        return ii[keep], jj[keep], rv[keep]
+        return _filter_candidates(pos, ii, jj, shift, self.cutoff * self.cutoff)
+
+
+@nb.njit(cache=True)
+def _filter_candidates(pos, ii, jj, shift, c2):
+    """The candidates ``(i, j, x_i - x_j + shift)`` closer than ``sqrt(c2)``, in list order."""
+    m = ii.size
+    keep = np.empty(m, np.bool_)
+    rv = np.empty((m, 3))
+    k = 0
+    for p in range(m):
+        i = ii[p]
+        j = jj[p]
+        r2 = 0.0
+        for a in range(3):
+            d = pos[i, a] - pos[j, a] + shift[p, a]
+            rv[k, a] = d
+            r2 += d * d
+        keep[p] = r2 < c2
+        if keep[p]:
+            k += 1
+    return ii[keep], jj[keep], rv[:k].copy()
