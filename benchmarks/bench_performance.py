@@ -77,6 +77,10 @@ VEL_TOL = 0.02
 # the developed bed, where the cost of a setting is also measured (chunks of CHUNK_STEPS)
 DEVELOPED_STATE = RESULTS / "state_u0.3_St10_t1000.npz"
 DEVELOPED_CHUNKS = 6
+# the solver knobs interact with the others (a single-precision factor needs more CG
+# iterations at a smaller min_gap, the far-field precision matters more the more often it
+# is rebuilt): a second pass re-chooses them at the first pass's combination
+SECOND_PASS = ("linear_solver", "far_field_precision")
 # settings whose cost is within this fraction of the cheapest count as equally cheap
 # (timings on a shared machine move by ~5-10 %): the most accurate of them is taken
 COST_TIE = 0.05
@@ -182,32 +186,62 @@ def short_run(state, knobs, dt, t_run, chunk=None):
                 E_series=e.tolist(), H_series=h.tolist(), chunk_per_cholesky=ratios)
 
 
-def developed_cost(knobs, dt, chunks=DEVELOPED_CHUNKS):
-    """Cost per step of ``knobs`` in the developed bed, in chunks each against its own
-    Cholesky unit; ``None`` when the state file is missing."""
+def developed_costs(settings, rounds=DEVELOPED_CHUNKS):
+    """Cost per step of each ``(knobs, dt)`` of ``settings`` in the developed bed.
+
+    All settings start from the same state and are timed *interleaved*: each round runs
+    one chunk of ``CHUNK_STEPS`` steps of every setting, each chunk against a Cholesky
+    unit timed just before it, so that a change of the machine's load between settings
+    cancels.  Returns one dict per setting (``None`` each when the state file is missing).
+    """
     if not DEVELOPED_STATE.exists():
-        return None
+        return [None] * len(settings)
     z = np.load(DEVELOPED_STATE)
-    atoms = paper_bed()
-    atoms.positions = z["positions"]
-    atoms.set_velocities(z["velocities"])
-    atoms.calc = StokesianCalculator(flow=float(z["flow"]), **knobs)
-    dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=float(z["stokes"]))
-    dyn.run(5)  # compile and fill the caches
-    ratios, times = [], []
-    for _ in range(chunks):
-        unit = cholesky_unit(repeat=5)
-        t0 = time.perf_counter()
-        dyn.run(CHUNK_STEPS)
-        t = (time.perf_counter() - t0) / CHUNK_STEPS
-        times.append(t)
-        ratios.append(t / unit)
-    s = atoms.calc.solver
-    return dict(step_per_cholesky=float(np.median(ratios)),
-                quartiles=[float(np.percentile(ratios, 25)), float(np.percentile(ratios, 75))],
-                seconds_per_step=float(np.median(times)),
-                time_units_per_wall_second=float(dt / np.median(times)),
-                builds=s.builds, solves=s.solves, chunks=chunks, chunk_steps=CHUNK_STEPS)
+    dyns = []
+    for knobs, dt in settings:
+        atoms = paper_bed()
+        atoms.positions = z["positions"]
+        atoms.set_velocities(z["velocities"])
+        atoms.calc = StokesianCalculator(flow=float(z["flow"]), **knobs)
+        dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=float(z["stokes"]))
+        dyn.run(5)  # compile and fill the caches
+        dyns.append((dyn, atoms))
+    ratios = [[] for _ in settings]
+    times = [[] for _ in settings]
+    for _ in range(rounds):
+        for k, (dyn, _) in enumerate(dyns):
+            unit = cholesky_unit(repeat=5)
+            t0 = time.perf_counter()
+            dyn.run(CHUNK_STEPS)
+            t = (time.perf_counter() - t0) / CHUNK_STEPS
+            times[k].append(t)
+            ratios[k].append(t / unit)
+    out = []
+    for (knobs, dt), (_, atoms), r, t in zip(settings, dyns, ratios, times):
+        sol = atoms.calc.solver
+        out.append(dict(step_per_cholesky=float(np.median(r)),
+                        quartiles=[float(np.percentile(r, 25)), float(np.percentile(r, 75))],
+                        seconds_per_step=float(np.median(t)),
+                        time_units_per_wall_second=float(dt / np.median(t)),
+                        builds=sol.builds, solves=sol.solves, chunks=rounds,
+                        chunk_steps=CHUNK_STEPS))
+    return out
+
+
+def knob_setting(choice):
+    """``(knobs, dt)`` of the knob values ``choice`` applied to ``BASE``."""
+    knobs = dict(BASE)
+    dt = DEFAULT_DT
+    for k, v in choice.items():
+        if v is None or k == "cg_tol":  # cg_tol applies to the iterative solvers only
+            continue
+        if k == "dt":
+            dt = v
+        else:
+            knobs[k] = v
+    if knobs.get("linear_solver", "direct") != "direct" and choice.get("cg_tol") is not None:
+        knobs["cg_tol"] = choice["cg_tol"]
+    return knobs, dt
 
 
 def _fmt(value):
@@ -230,6 +264,7 @@ def main():
     ap.add_argument("--run-time", type=float, default=20.0)
     args = ap.parse_args()
     t_run = 8.0 if args.quick else args.run_time
+    rounds = 6 if args.quick else 2 * DEVELOPED_CHUNKS
     chol = cholesky_unit()
     print(f"one 798x798 Cholesky: {chol * 1e3:.2f} ms (median)")
     state = fluidized_state(10.0 if args.quick else 20.0)
@@ -274,16 +309,12 @@ def main():
                 if knob != "dt" else (float("nan"), float("nan"), float("nan"), {})
             run = short_run(state, knobs, dt, t_run, chunk=CHUNK_STEPS)
             step_chol = float(np.median(run["chunk_per_cholesky"]))
-            dev = developed_cost(dict(knobs), dt, chunks=4 if args.quick else DEVELOPED_CHUNKS)
             row = dict(value=val, velocity_error=verr, solve_seconds=vt, solve_per_cholesky=vt_ratio,
                        seconds_per_time_unit=run["seconds_per_time_unit"],
                        seconds_per_step=run["seconds_per_step"],
                        step_per_cholesky=step_chol,
                        time_unit_per_cholesky=step_chol / dt,
-                       builds=run["builds"], solves=run["solves"],
-                       developed=dev,
-                       developed_time_unit_per_cholesky=(dev["step_per_cholesky"] / dt
-                                                         if dev else None),
+                       builds=run["builds"], solves=run["solves"], knobs=knobs, dt=dt,
                        E_rel=rel(run["E_mean"], ref_run["E_mean"]),
                        H_rel=rel(run["H_mean"], ref_run["H_mean"]),
                        V_H_rel=rel(run["V_H"], ref_run["V_H"]),
@@ -292,10 +323,20 @@ def main():
                        **{"probe_" + k: v for k, v in extra.items()})
             rows.append(row)
             print(f"  {knob}={_fmt(val):<8s} dV/V {verr:9.2e}  step {row['seconds_per_step'] * 1e3:7.2f} ms "
-                  f"({row['step_per_cholesky']:5.2f} Chol; developed bed "
-                  f"{dev['step_per_cholesky'] if dev else float('nan'):5.2f})  "
+                  f"({row['step_per_cholesky']:5.2f} Chol)  "
                   f"{row['seconds_per_time_unit']:6.2f} s/time"
                   f"  dE {row['E_rel']:7.2%} dH {row['H_rel']:7.2%} dV_H {row['V_H_rel']:7.2%}")
+        # the same settings in the developed bed, interleaved
+        for row, dev in zip(rows, developed_costs([(r["knobs"], r["dt"]) for r in rows],
+                                                  rounds=rounds)):
+            row["developed"] = dev
+            row["developed_time_unit_per_cholesky"] = (dev["step_per_cholesky"] / row["dt"]
+                                                       if dev else None)
+            if dev:
+                print(f"  {knob}={_fmt(row['value']):<8s} developed bed: "
+                      f"{dev['step_per_cholesky']:5.2f} Chol/step (quartiles "
+                      f"{dev['quartiles'][0]:.2f}-{dev['quartiles'][1]:.2f}), far field built "
+                      f"{dev['builds']} times in {dev['solves']} solves")
         payload["knobs"][knob] = rows
     # recommended: per knob, among the settings with every observable within OBS_TOL and
     # dV/V below VEL_TOL, the cheapest per simulated time (in Cholesky units, chunk
@@ -320,10 +361,18 @@ def main():
                                         else r["velocity_error"], cost(r)))
         rec[knob] = best["value"]
         fast[knob] = cheapest["value"]
+    payload["first_pass"] = dict(recommended=dict(rec), fastest=dict(fast))
+    for choice in (rec, fast):
+        second_pass(payload, choice, cost, rounds)
     payload["recommended"] = rec
     payload["fastest"] = fast
+    combos = {label: knob_setting(choice) for label, choice in (("recommended", rec),
+                                                                ("fastest", fast))}
+    developed = dict(zip(combos, developed_costs(list(combos.values()),
+                                                 rounds=3 * DEVELOPED_CHUNKS)))
     for label, choice in (("recommended", rec), ("fastest", fast)):
         payload[label + "_run"] = combination_run(state, choice, ref_run, t_run)
+        payload[label + "_run"]["developed"] = developed[label]
         r = payload[label + "_run"]
         q = r["step_per_cholesky_quartiles"]
         print(f"\n{label} {r['knobs']}, dt {r['dt']}: {r['seconds_per_step'] * 1e3:.2f} ms/step; "
@@ -342,22 +391,38 @@ def main():
     plot(payload)
 
 
+def second_pass(payload, choice, cost, rounds):
+    """Re-choose the ``SECOND_PASS`` knobs of ``choice`` at ``choice`` (in place).
+
+    Each knob's values that passed the error bounds of the first pass are timed
+    interleaved in the developed bed with every other knob as in ``choice``; the cheapest
+    wins unless the current value is within ``COST_TIE`` of it.
+    """
+    for knob in SECOND_PASS:
+        rows = payload["knobs"].get(knob, [])
+        ok = [r["value"] for r in rows if max(r["E_rel"], r["H_rel"], r["V_H_rel"]) < OBS_TOL
+              and (np.isnan(r["velocity_error"]) or r["velocity_error"] < VEL_TOL)]
+        if len(ok) < 2 or choice.get(knob) is None:
+            continue
+        trials = [dict(choice, **{knob: v}) for v in ok]
+        devs = developed_costs([knob_setting(c) for c in trials], rounds=rounds)
+        if devs[0] is None:
+            return
+        costs = {v: d["step_per_cholesky"] for v, d in zip(ok, devs)}
+        best = min(costs, key=costs.get)
+        if costs.get(choice[knob], np.inf) > (1 + COST_TIE) * costs[best]:
+            print(f"second pass: {knob} {choice[knob]} -> {best} at the chosen setting "
+                  f"({costs.get(choice[knob], np.inf):.2f} -> {costs[best]:.2f} Cholesky/step)")
+            choice[knob] = best
+        payload.setdefault("second_pass", []).append(
+            dict(knob=knob, at=dict(choice), developed_step_per_cholesky=costs))
+
+
 def combination_run(state, choice, ref_run, t_run):
     """Run the knob values ``choice`` together (from ``BASE``), timed in chunks."""
-    knobs = dict(BASE)
-    dt = DEFAULT_DT
-    for k, v in choice.items():
-        if v is None or k == "cg_tol":  # cg_tol applies to the iterative solvers only
-            continue
-        if k == "dt":
-            dt = v
-        else:
-            knobs[k] = v
-    if knobs.get("linear_solver", "direct") != "direct" and choice.get("cg_tol") is not None:
-        knobs["cg_tol"] = choice["cg_tol"]
+    knobs, dt = knob_setting(choice)
     combo = short_run(state, knobs, dt, t_run, chunk=CHUNK_STEPS)
     ratios = np.array(combo["chunk_per_cholesky"])
-    developed = developed_cost(dict(knobs), dt, chunks=3 * DEVELOPED_CHUNKS)
     return dict(
         knobs=knobs, dt=dt, seconds_per_step=combo["seconds_per_step"],
         step_per_cholesky=float(np.median(ratios)),
@@ -366,7 +431,7 @@ def combination_run(state, choice, ref_run, t_run):
         chunks=len(ratios), chunk_steps=CHUNK_STEPS,
         time_units_per_wall_second=1.0 / combo["seconds_per_time_unit"],
         builds=combo["builds"], factorizations=combo["factorizations"],
-        cg_iterations=combo["cg_iterations"], solves=combo["solves"], developed=developed,
+        cg_iterations=combo["cg_iterations"], solves=combo["solves"],
         E_rel=rel(combo["E_mean"], ref_run["E_mean"]), H_rel=rel(combo["H_mean"], ref_run["H_mean"]),
         V_H_rel=rel(combo["V_H"], ref_run["V_H"]))
 

@@ -113,6 +113,16 @@ def self_image_coefficients(s):
     return np.stack([xs - 1.0 / (1.0 + m_par), ys - 1.0 / (1.0 + m_perp)])
 
 
+@nb.njit(cache=True, inline="always")
+def _pair_entries(rv, coef, p, ca, cb, same):
+    """Entry ``(ca, cb)`` of pair ``p``'s blocks ``X dd + Y (I - dd)``: ``(b11, b12)``."""
+    r2 = rv[p, 0] ** 2 + rv[p, 1] ** 2 + rv[p, 2] ** 2
+    dd = rv[p, ca] * rv[p, cb] / r2
+    eye = 1.0 if same else 0.0
+    return (coef[0, p] * dd + coef[2, p] * (eye - dd),
+            coef[1, p] * dd + coef[3, p] * (eye - dd))
+
+
 @nb.njit(cache=True)
 def _assemble(ii, jj, rv, coef, comps, out):
     """Add pair blocks ``X dd + Y (I - dd)`` into ``out`` of shape ``(N, nc, N, nc)``."""
@@ -120,17 +130,12 @@ def _assemble(ii, jj, rv, coef, comps, out):
     for p in range(ii.size):
         i = ii[p]
         j = jj[p]
-        r2 = rv[p, 0] ** 2 + rv[p, 1] ** 2 + rv[p, 2] ** 2
         for a in range(nc):
-            da = rv[p, comps[a]]
             for b in range(nc):
-                dd = da * rv[p, comps[b]] / r2
-                eye = 1.0 if a == b else 0.0
-                b11 = coef[0, p] * dd + coef[2, p] * (eye - dd)
+                b11, b12 = _pair_entries(rv, coef, p, comps[a], comps[b], a == b)
                 if i == j:
                     out[i, a, i, b] += 2.0 * b11
                 else:
-                    b12 = coef[1, p] * dd + coef[3, p] * (eye - dd)
                     out[i, a, i, b] += b11
                     out[j, a, j, b] += b11
                     out[i, a, j, b] += b12
@@ -177,23 +182,44 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
     ndarray, shape (nc N, nc N)
         Interleaved resistance [6 pi mu a].
     """
-    if not min_gap > 0:
-        raise ValueError(f"min_gap must be positive, got {min_gap!r}")
-    if not cutoff > 2.0:
-        raise ValueError(f"lubrication cutoff must exceed the contact distance 2, got {cutoff!r}")
     pos = np.ascontiguousarray(positions, float)
     n = pos.shape[0]
     comps = np.asarray(components, np.int64)
     nc = comps.size
     if out is None:
         out = np.zeros((nc * n, nc * n))
-    view = out.reshape(n, nc, n, nc)
+    ii, jj, rv, coef = lubrication_pairs(pos, cell, cutoff=cutoff, min_gap=min_gap,
+                                         overlap_tol=overlap_tol, pairs=pairs)
+    if ii.size:
+        _assemble(ii, jj, rv, coef, comps, out.reshape(n, nc, n, nc))
+    return out
+
+
+def lubrication_pairs(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP,
+                      overlap_tol=None, pairs=None):
+    """The pairs of ``R_lub`` and their scalar functions (paper eq. A6).
+
+    Parameters are those of :func:`lubrication_matrix`.
+
+    Returns
+    -------
+    ii, jj : ndarray of int, shape (K,)
+        Sphere indices (``ii == jj``: a sphere and one of its own periodic images).
+    rv : ndarray, shape (K, 3)
+        ``x_i - x_j + n L`` [a].
+    coef : ndarray, shape (4, K)
+        ``X11, X12, Y11, Y12`` [6 pi mu a] of each pair; for own images ``XS, 0, YS, 0``
+        (:func:`self_image_coefficients`, entered twice into the sphere's own block).
+    """
+    if not min_gap > 0:
+        raise ValueError(f"min_gap must be positive, got {min_gap!r}")
+    if not cutoff > 2.0:
+        raise ValueError(f"lubrication cutoff must exceed the contact distance 2, got {cutoff!r}")
+    pos = np.ascontiguousarray(positions, float)
     if pairs is None:
         ii, jj, rv = pairs_within(pos, cell, cutoff, self_images=True)
     else:
         ii, jj, rv = pairs(pos, cell)
-    if ii.size == 0:
-        return out
     s = np.sqrt(np.einsum("ij,ij->i", rv, rv))
     own = ii == jj
     if overlap_tol is not None:
@@ -207,5 +233,54 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
         xs, ys = _cached_self_image_coefficients(s_unique.tobytes())[:, inverse]
         coef[0, own] = xs
         coef[2, own] = ys
-    _assemble(ii, jj, rv, coef, comps, view)
-    return out
+    return ii, jj, rv, coef
+
+
+@nb.njit(cache=True)
+def _block_entries(ii, jj, rv, coef, comps):
+    """COO ``(rows, cols, values)`` of the pair blocks that :func:`_assemble` adds."""
+    nc = comps.size
+    cap = 0
+    for p in range(ii.size):
+        cap += nc * nc if ii[p] == jj[p] else 4 * nc * nc
+    rows = np.empty(cap, np.int64)
+    cols = np.empty(cap, np.int64)
+    vals = np.empty(cap)
+    k = 0
+    for p in range(ii.size):
+        i = ii[p]
+        j = jj[p]
+        for a in range(nc):
+            for b in range(nc):
+                b11, b12 = _pair_entries(rv, coef, p, comps[a], comps[b], a == b)
+                if i == j:
+                    rows[k], cols[k], vals[k] = i * nc + a, i * nc + b, 2.0 * b11
+                    k += 1
+                    continue
+                for ra, cb, v in ((i, i, b11), (j, j, b11), (i, j, b12), (j, i, b12)):
+                    rows[k], cols[k], vals[k] = ra * nc + a, cb * nc + b, v
+                    k += 1
+    return rows, cols, vals
+
+
+def lubrication_sparse(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP,
+                       components=(0, 1, 2), overlap_tol=None, pairs=None):
+    """:func:`lubrication_matrix` as a sparse matrix (``scipy.sparse`` CSR).
+
+    The same blocks (paper eq. A6; Jeffrey & Onishi 1984), ``O(N)`` memory: what the
+    matrix-free solve of large beds (:mod:`.matrix_free`) multiplies with.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (nc N, nc N)
+        Interleaved resistance [6 pi mu a].
+    """
+    import scipy.sparse as sp
+
+    pos = np.ascontiguousarray(positions, float)
+    comps = np.asarray(components, np.int64)
+    n = pos.shape[0] * comps.size
+    ii, jj, rv, coef = lubrication_pairs(pos, cell, cutoff=cutoff, min_gap=min_gap,
+                                         overlap_tol=overlap_tol, pairs=pairs)
+    rows, cols, vals = _block_entries(ii, jj, rv, coef, comps)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))  # duplicates are summed

@@ -258,13 +258,22 @@ class SpectralEwaldMobility:
         self._cell_volume_h = float(np.prod(h))
         self._selfm = self_mobility(p.xi)
 
-    def matvec(self, positions, forces):
-        """``M^inf f`` [U0] for centres ``positions`` (N, 3) [a] and ``forces`` (N, 3)."""
+    def real_space_pairs(self, positions):
+        """The real-space pairs of :meth:`matvec` (reusable while the spheres stand still)."""
+        pos = np.ascontiguousarray(positions, float)
+        return pairs_within(pos, self.params.cell, max(self.params.r_cut, 2.0), self_images=True)
+
+    def matvec(self, positions, forces, pairs=None):
+        """``M^inf f`` [U0] for centres ``positions`` (N, 3) [a] and ``forces`` (N, 3).
+
+        ``pairs``: :meth:`real_space_pairs` of these positions, to skip the pair search
+        in repeated products (an iterative solve).
+        """
         pos = np.ascontiguousarray(positions, float)
         f = np.ascontiguousarray(forces, float).reshape(pos.shape)
         p = self.params
         out = np.zeros_like(f)
-        ii, jj, rv = pairs_within(pos, p.cell, max(p.r_cut, 2.0), self_images=True)
+        ii, jj, rv = self.real_space_pairs(pos) if pairs is None else pairs
         _real_space_matvec(ii, jj, rv, f, p.xi, p.r_cut ** 2, self._selfm, out)
         shape = np.asarray(p.grid, np.int64)
         # component-last layout: a window's three components are adjacent in memory
@@ -290,8 +299,8 @@ def far_field_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity=-
     Mobile spheres carry gravity ``F_M = gravity e_z``; the fixed spheres' forces make their
     velocity zero, ``M_FF F_F = -u - M_FM F_M`` (solved by conjugate gradients with the
     spectral Ewald product), then ``V_M = u + M_MM F_M + M_MF F_F`` (paper eqs. 2, A7 with
-    ``R_lub = 0``).  Lubrication is not included: the matrix-free path covers the far
-    field of large 3D beds only.
+    ``R_lub = 0``).  Lubrication is not included here; the full model, matrix-free, is
+    :func:`ase_fluidbed.hydro.matrix_free.matrix_free_terminal_velocities`.
 
     Parameters
     ----------
@@ -323,14 +332,15 @@ def far_field_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity=-
     f[~fixed, 2] = gravity
     nf = int(fixed.sum())
     its = 0
+    real_pairs = op.real_space_pairs(pos)
     if nf:
-        base = op.matvec(pos, f)[fixed]
+        base = op.matvec(pos, f, pairs=real_pairs)[fixed]
         rhs = (-base - np.array([0.0, 0.0, flow])).ravel()
 
         def apply(x):
             g = np.zeros_like(pos)
             g[fixed] = x.reshape(nf, 3)
-            return op.matvec(pos, g)[fixed].ravel()
+            return op.matvec(pos, g, pairs=real_pairs)[fixed].ravel()
 
         counter = [0]
 
@@ -343,7 +353,7 @@ def far_field_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity=-
             raise RuntimeError(f"fixed-sphere CG did not converge in {maxiter} iterations")
         its = counter[0]
         f[fixed] = x.reshape(nf, 3)
-    v = op.matvec(pos, f)
+    v = op.matvec(pos, f, pairs=real_pairs)
     v[:, 2] += flow
     v[fixed] = 0.0
     return v, its

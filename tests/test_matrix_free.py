@@ -1,0 +1,117 @@
+"""Matrix-free terminal velocities (spectral Ewald far field + sparse lubrication, GMRES)
+against the dense solve of the same model, and the pieces they share."""
+import numpy as np
+import pytest
+
+from ase_fluidbed.hydro import HydroSettings, solve_terminal_velocities
+from ase_fluidbed.hydro.lubrication import lubrication_matrix, lubrication_sparse
+from ase_fluidbed.hydro.matrix_free import matrix_free_terminal_velocities
+from ase_fluidbed.hydro.spectral_ewald import far_field_terminal_velocities
+
+CELL = np.array([11.0, 10.0, 12.0])
+
+
+def _suspension(rng, n, cell=CELL, min_dist=2.05, close_pairs=4, gap=1e-4):
+    """Random 3D spheres with ``close_pairs`` pairs at surface gap ``gap``."""
+    pos = []
+
+    def fits(p):
+        for q in pos:
+            d = p - q
+            d -= cell * np.rint(d / cell)
+            if np.linalg.norm(d) < min_dist:
+                return False
+        return True
+
+    while len(pos) < n - close_pairs:
+        p = rng.uniform(0, cell)
+        if fits(p):
+            pos.append(p)
+    for k in range(close_pairs):
+        base = pos[k]
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        p = base + (2.0 + gap) * u
+        others = pos[:k] + pos[k + 1:]
+        if all(np.linalg.norm((p - q) - cell * np.rint((p - q) / cell)) >= min_dist
+               for q in others):
+            pos.append(p)
+    while len(pos) < n:
+        p = rng.uniform(0, cell)
+        if fits(p):
+            pos.append(p)
+    return np.array(pos)
+
+
+def test_sparse_lubrication_equals_the_dense_blocks():
+    rng = np.random.default_rng(1)
+    pos = _suspension(rng, 30)
+    for comps in ((0, 1, 2), (0, 2)):
+        dense = lubrication_matrix(pos, CELL, cutoff=4.0, min_gap=1e-6, components=comps)
+        sparse = lubrication_sparse(pos, CELL, cutoff=4.0, min_gap=1e-6, components=comps)
+        np.testing.assert_allclose(sparse.toarray(), dense, rtol=0, atol=1e-12 * abs(dense).max())
+
+
+@pytest.mark.parametrize("n_fixed", [0, 6])
+def test_matrix_free_equals_the_dense_solve(n_fixed):
+    # the same model (R = (M^inf)^-1 + R_lub, fixed spheres held) by two independent
+    # routes: dense Ewald + inverse + Cholesky, and spectral Ewald products + sparse
+    # lubrication + GMRES on the mobility form
+    rng = np.random.default_rng(2)
+    pos = _suspension(rng, 36)
+    fixed = np.zeros(len(pos), bool)
+    fixed[len(pos) - n_fixed:] = True
+    settings = HydroSettings(tol=1e-10, lub_cutoff=4.0, min_gap=1e-6, planar=False,
+                             far_field="ewald")
+    dense = solve_terminal_velocities(pos, CELL, fixed, settings, flow=0.3)
+    v, info = matrix_free_terminal_velocities(pos, CELL, fixed, flow=0.3, tol=1e-9,
+                                              lub_cutoff=4.0, min_gap=1e-6, gmres_tol=1e-11)
+    ref = dense.terminal_velocities
+    mob = ~fixed
+    assert np.abs(v[mob] - ref[mob]).max() < 1e-6 * np.abs(ref[mob]).max()
+    np.testing.assert_array_equal(v[fixed], 0.0)
+    assert info["residual"] < 1e-10
+    if n_fixed:
+        # the force the fixed spheres exert on the fluid is minus the hydrodynamic force
+        # on them, which their supports hold
+        held = dense.forces_at(ref)[fixed]
+        np.testing.assert_allclose(info["fixed_forces"], -held, rtol=0,
+                                   atol=1e-6 * np.abs(held).max())
+
+
+def test_without_lubrication_pairs_it_is_the_far_field_solve():
+    rng = np.random.default_rng(3)
+    pos = _suspension(rng, 24, min_dist=2.3, close_pairs=0)
+    fixed = np.zeros(len(pos), bool)
+    fixed[:4] = True
+    v, info = matrix_free_terminal_velocities(pos, CELL, fixed, flow=0.2, tol=1e-8,
+                                              lub_cutoff=2.2, gmres_tol=1e-11)
+    far, _ = far_field_terminal_velocities(pos, CELL, fixed, flow=0.2, tol=1e-8, cg_tol=1e-12)
+    assert info["lubrication_nonzeros"] == 0
+    np.testing.assert_allclose(v, far, rtol=0, atol=1e-8)
+
+
+def test_iterations_do_not_grow_with_the_lubrication_stiffness():
+    # the preconditioner solves the lubrication exactly at M ~ I: closing a gap from
+    # 1e-2 to 1e-6 (R_lub ~ 1/gap grows 1e4-fold) must not cost iterations
+    rng = np.random.default_rng(4)
+    its = {}
+    for gap in (1e-2, 1e-6):
+        pos = _suspension(rng=np.random.default_rng(4), n=36, gap=gap)
+        _, info = matrix_free_terminal_velocities(pos, CELL, None, tol=1e-8, min_gap=1e-7,
+                                                  gmres_tol=1e-9)
+        its[gap] = info["iterations"]
+    assert its[1e-6] <= its[1e-2] + 3, its
+
+
+def test_matrix_free_rejects_bad_input():
+    pos = np.array([[1.0, 1.0, 1.0], [5.0, 5.0, 5.0]])
+    with pytest.raises(ValueError, match="periodic cell"):
+        matrix_free_terminal_velocities(pos, None, None)
+    with pytest.raises(ValueError, match="all spheres are fixed"):
+        matrix_free_terminal_velocities(pos, CELL, [True, True])
+    with pytest.raises(ValueError, match="gmres_tol"):
+        matrix_free_terminal_velocities(pos, CELL, None, gmres_tol=2.0)
+    with pytest.raises(ValueError, match="overlapping"):
+        matrix_free_terminal_velocities(np.array([[1.0, 1.0, 1.0], [2.5, 1.0, 1.0]]), CELL,
+                                        None)
