@@ -94,6 +94,17 @@ def plot(payload):
     if dn:
         ax.loglog([r["n"] for r in dn], [r["dense_per_cholesky"] for r in dn], "s-",
                   label="dense (Ewald matrix, inverse, Cholesky)")
+    import json
+
+    from _common import RESULTS
+
+    scaling = RESULTS / "bench_scaling.json"
+    if scaling.exists():  # the dense step up to N = 4000, timed by bench_scaling.py
+        sc = json.loads(scaling.read_text())
+        three_d = [r for r in sc["rows"] if not r["planar"] and r["n"] >= min(n)]
+        ax.loglog([r["n"] for r in three_d],
+                  [r["step_direct_s"] / sc["cholesky_798_s"] for r in three_d], "s:",
+                  color="C1", mfc="none", label="dense step (bench_scaling.py, its own run)")
     for r in rows:
         ax.annotate(f"{r['gmres_iterations']} its", (r["n"], r["matrix_free_per_cholesky"]),
                     fontsize=7)

@@ -462,9 +462,12 @@ def write_table(payload):
                          f"{r['step_per_cholesky']:.2f} | {1 / r['seconds_per_time_unit']:.2f} | "
                          f"{dev} | {r['E_rel']:.2%} | {r['H_rel']:.2%} | {r['V_H_rel']:.2%} |")
     for label, what in (("recommended", f"per knob the cheapest setting with observables "
-                                         f"within {OBS_TOL:.0%} and dV/V < {VEL_TOL:g}, costs "
+                                         f"within {OBS_TOL:.0%} and dV/V < {VEL_TOL:g}, cost "
+                                         "per simulated time in the developed bed, costs "
                                          f"within {COST_TIE:.0%} counting as equal and going "
-                                         "to the more accurate"),
+                                         "to the more accurate; then "
+                                         f"{' and '.join(SECOND_PASS)} re-chosen at that "
+                                         "combination"),
                         ("fastest", "per knob the cheapest setting within the same error "
                                     "bounds, ties or not")):
         r = payload.get(label + "_run")
