@@ -124,22 +124,10 @@ def _pair_entries(rv, coef, p, ca, cb, same):
 
 
 @nb.njit(cache=True)
-def _assemble(ii, jj, rv, coef, comps, out):
-    """Add pair blocks ``X dd + Y (I - dd)`` into ``out`` of shape ``(N, nc, N, nc)``."""
-    nc = comps.size
-    for p in range(ii.size):
-        i = ii[p]
-        j = jj[p]
-        for a in range(nc):
-            for b in range(nc):
-                b11, b12 = _pair_entries(rv, coef, p, comps[a], comps[b], a == b)
-                if i == j:
-                    out[i, a, i, b] += 2.0 * b11
-                else:
-                    out[i, a, i, b] += b11
-                    out[j, a, j, b] += b11
-                    out[i, a, j, b] += b12
-                    out[j, a, i, b] += b12
+def _scatter_add(rows, cols, vals, out):
+    """``out[rows[k], cols[k]] += vals[k]`` for a dense ``out`` (duplicates summed)."""
+    for k in range(rows.size):
+        out[rows[k], cols[k]] += vals[k]
 
 
 @functools.lru_cache(maxsize=16)
@@ -191,7 +179,7 @@ def lubrication_matrix(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=D
     ii, jj, rv, coef = lubrication_pairs(pos, cell, cutoff=cutoff, min_gap=min_gap,
                                          overlap_tol=overlap_tol, pairs=pairs)
     if ii.size:
-        _assemble(ii, jj, rv, coef, comps, out.reshape(n, nc, n, nc))
+        _scatter_add(*_block_entries(ii, jj, rv, coef, comps), out)
     return out
 
 
@@ -238,7 +226,12 @@ def lubrication_pairs(positions, cell=None, *, cutoff=DEFAULT_CUTOFF, min_gap=DE
 
 @nb.njit(cache=True)
 def _block_entries(ii, jj, rv, coef, comps):
-    """COO ``(rows, cols, values)`` of the pair blocks that :func:`_assemble` adds."""
+    """COO ``(rows, cols, values)`` of the pair blocks ``X dd + Y (I - dd)`` of ``R_lub``.
+
+    Rows and columns of the interleaved ``nc``-component vector; a pair ``(i, j)`` fills
+    the blocks ``ii, jj`` (``b11``) and ``ij, ji`` (``b12``), a sphere's own image twice
+    its own block (the images at ``+n L`` and ``-n L``).
+    """
     nc = comps.size
     cap = 0
     for p in range(ii.size):
