@@ -72,15 +72,18 @@ class StokesianCalculator(Calculator):
         the paper's model); lubrication is always assembled anew.
     far_field_precision : "double" | "single"
         Arithmetic of the far-field inversion ``(M^inf)^-1`` (see ``HydroSettings``).
-    linear_solver : "direct" | "mixed" | "cg"
+    linear_solver : "direct" | "mixed" | "cg" | "matrix_free"
         ``"direct"``: a Cholesky factorization of ``R_MM`` at every solve.  ``"mixed"``:
         a single-precision factorization at every solve, refined by conjugate gradients
         in double precision to ``cg_tol``.  ``"cg"``: conjugate gradients preconditioned
         with an earlier factorization, warm-started from the last solution (pays off
         for large 3D problems; on the paper's bed the lubrication changes too much per
         step, see ``benchmarks/bench_performance.py``).
+        ``"matrix_free"``: spectral Ewald products and sparse lubrication in GMRES, no
+        dense matrix (large 3D beds; terminal velocities only, no ``forces``).
     cg_tol : float
-        Relative residual at which the conjugate gradients stop ("mixed", "cg").
+        Relative residual at which the conjugate gradients ("mixed", "cg") or GMRES
+        ("matrix_free") stop.
 
     Notes
     -----

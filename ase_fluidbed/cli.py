@@ -46,12 +46,14 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
                         "--min-gap 1e-4 --far-field-precision single --linear-solver mixed "
                         "--cg-tol 1e-4: benchmarks/results/bench_performance.md; 0.05 in "
                         "the sweeps)")
-    h.add_argument("--linear-solver", choices=("direct", "mixed", "cg"),
+    h.add_argument("--linear-solver", choices=("direct", "mixed", "cg", "matrix_free"),
                    default=d["linear_solver"],
                    help="R_MM solve: a Cholesky factorization every step (direct), a "
                         "single-precision one refined by conjugate gradients to --cg-tol "
-                        "(mixed), or conjugate gradients preconditioned with an earlier "
-                        "factorization (cg)")
+                        "(mixed), conjugate gradients preconditioned with an earlier "
+                        "factorization (cg), or no dense matrix at all: spectral Ewald "
+                        "products and sparse lubrication in GMRES to --cg-tol (matrix_free; "
+                        "large 3D beds)")
     h.add_argument("--cg-tol", type=float, default=d["cg_tol"],
                    help="relative residual at which the conjugate gradients of "
                         "--linear-solver mixed or cg stop; default 1e-8")

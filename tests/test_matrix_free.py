@@ -115,3 +115,59 @@ def test_matrix_free_rejects_bad_input():
     with pytest.raises(ValueError, match="overlapping"):
         matrix_free_terminal_velocities(np.array([[1.0, 1.0, 1.0], [2.5, 1.0, 1.0]]), CELL,
                                         None)
+
+
+def test_solver_matrix_free_mode_follows_the_direct_one_along_a_walk():
+    from ase_fluidbed.hydro import TerminalVelocitySolver
+
+    rng = np.random.default_rng(5)
+    pos = _suspension(rng, 30, close_pairs=2, gap=1e-3)
+    fixed = np.zeros(len(pos), bool)
+    fixed[:3] = True
+    st = HydroSettings(tol=1e-9, lub_cutoff=4.0, min_gap=1e-6, planar=False)
+    mf = TerminalVelocitySolver(st, linear_solver="matrix_free", cg_tol=1e-11)
+    direct = TerminalVelocitySolver(HydroSettings(tol=1e-9, lub_cutoff=4.0, min_gap=1e-6,
+                                                  planar=False, far_field="ewald"))
+    its = []
+    for _ in range(3):
+        v = mf.solve(pos, CELL, fixed, flow=0.2)
+        ref = direct.solve(pos, CELL, fixed, flow=0.2)
+        mob = ~fixed
+        assert np.abs(v.terminal_velocities - ref.terminal_velocities)[mob].max() \
+            < 1e-7 * np.abs(ref.terminal_velocities[mob]).max()
+        its.append(mf.cg_iterations - sum(its))
+        pos = pos.copy()
+        # a short step (gaps of 1e-3 change by ~1 %): the last solution is a good start
+        pos[mob] += 1e-5 * ref.terminal_velocities[mob]
+    assert its[1] < its[0] and its[2] < its[0], its
+    mf.solve(pos, CELL, fixed, flow=0.2)
+    before = mf.cg_iterations
+    mf.solve(pos, CELL, fixed, flow=0.2)
+    assert mf.cg_iterations == before  # the same positions again: the start is the answer
+    with pytest.raises(NotImplementedError, match="matrix-free"):
+        v.forces_at(v.terminal_velocities)
+    with pytest.raises(ValueError, match="periodic cell"):
+        mf.solve(pos, None, fixed)
+
+
+def test_matrix_free_dynamics_through_ase():
+    # the ASE layer end to end: StokesianCalculator(linear_solver="matrix_free") drives
+    # EffectiveStokesDynamics like the dense solver does
+    from ase import Atoms
+    from ase.constraints import FixAtoms
+
+    from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
+
+    pos = _suspension(np.random.default_rng(6), 24, close_pairs=0)
+    runs = {}
+    for solver in ("direct", "matrix_free"):
+        atoms = Atoms(f"Ar{len(pos)}", positions=pos, cell=CELL, pbc=True)
+        atoms.set_constraint(FixAtoms(indices=[0, 1]))
+        atoms.calc = StokesianCalculator(flow=0.1, tol=1e-9, linear_solver=solver, cg_tol=1e-11,
+                                         far_field="ewald" if solver == "direct" else "auto")
+        EffectiveStokesDynamics(atoms, timestep=0.05, stokes=1.0).run(4)
+        runs[solver] = atoms
+    np.testing.assert_allclose(runs["matrix_free"].positions, runs["direct"].positions,
+                               rtol=0, atol=1e-7)
+    with pytest.raises(NotImplementedError, match="matrix-free"):
+        runs["matrix_free"].get_forces()

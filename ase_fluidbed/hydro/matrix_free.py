@@ -43,14 +43,15 @@ import numpy as np
 
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_sparse
 from .spectral_ewald import SpectralEwaldMobility
-from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_positions
+from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
 
 def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity=-1.0,
                                     tol=1e-6, lub_cutoff=DEFAULT_CUTOFF,
                                     min_gap=DEFAULT_MIN_GAP, overlap_tol=DEFAULT_OVERLAP_TOL,
                                     fixed_velocity=None, gmres_tol=1e-8, restart=60,
-                                    maxiter=20, operator=None, self_mobility=0.5):
+                                    maxiter=20, operator=None, self_mobility=0.5,
+                                    lubrication=True, x0=None):
     """Terminal velocities of eq. (2) with ``R = (M^inf)^-1 + R_lub``, matrix-free.
 
     Parameters
@@ -69,7 +70,7 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
     tol : float
         Spectral Ewald accuracy of ``M^inf`` products.
     lub_cutoff, min_gap, overlap_tol : float
-        As for :class:`~.resistance.HydroSettings` [a].
+        As for :class:`~.resistance.HydroSettings` [a] (``overlap_tol=None``: not checked).
     fixed_velocity : array_like, shape (3,) or (N_F, 3), optional
         Velocity of the fixed spheres [U0] (default 0).
     gmres_tol : float
@@ -80,6 +81,11 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
         An operator built for this cell and ``tol`` (reused along a trajectory).
     self_mobility : float
         ``m0`` of the preconditioner [1/(6 pi mu a)] (see the module docstring).
+    lubrication : bool
+        Include ``R_lub`` (``False``: the far field only).
+    x0 : ndarray, shape (3N,), optional
+        Starting guess of the unknowns ``(W_M, F_F)`` — ``info["solution"]`` of an earlier
+        solve with the same fixed spheres (a warm start along a trajectory).
 
     Returns
     -------
@@ -88,8 +94,9 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
     info : dict
         ``iterations`` (GMRES inner iterations), ``fixed_forces`` (``F_F``, shape
         ``(N_F, 3)``, the hydrodynamic force the supports hold [6 pi mu a U0]),
-        ``residual`` (the true relative residual ``||b - A x|| / ||b||``) and
-        ``lubrication_nonzeros`` (stored entries of the sparse ``R_lub``).
+        ``residual`` (the true relative residual ``||b - A x|| / ||b||``),
+        ``lubrication_nonzeros`` (stored entries of the sparse ``R_lub``) and ``solution``
+        (the unknowns ``(W_M, F_F)``, for ``x0``).
 
     Raises
     ------
@@ -101,11 +108,13 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
     pos = check_positions(positions)
     with limit_threads(kernel_threads(3 * pos.shape[0])):
         return _solve(pos, cell, fixed, flow, gravity, tol, lub_cutoff, min_gap, overlap_tol,
-                      fixed_velocity, gmres_tol, restart, maxiter, operator, self_mobility)
+                      fixed_velocity, gmres_tol, restart, maxiter, operator, self_mobility,
+                      lubrication, x0)
 
 
 def _solve(pos, cell, fixed, flow, gravity, tol, lub_cutoff, min_gap, overlap_tol,
-           fixed_velocity, gmres_tol, restart, maxiter, operator, self_mobility):
+           fixed_velocity, gmres_tol, restart, maxiter, operator, self_mobility, lubrication,
+           x0):
     from scipy.sparse import identity
     from scipy.sparse.linalg import LinearOperator, gmres, splu
 
@@ -122,8 +131,15 @@ def _solve(pos, cell, fixed, flow, gravity, tol, lub_cutoff, min_gap, overlap_to
     if not (0 < gmres_tol < 1):
         raise ValueError(f"gmres_tol must be in (0, 1), got {gmres_tol!r}")
     op = operator or SpectralEwaldMobility(cell, tol)
-    lub = lubrication_sparse(pos, cell, cutoff=lub_cutoff, min_gap=min_gap,
-                             overlap_tol=overlap_tol).tocsr()
+    if lubrication:
+        lub = lubrication_sparse(pos, cell, cutoff=lub_cutoff, min_gap=min_gap,
+                                 overlap_tol=overlap_tol).tocsr()
+    else:
+        from scipy.sparse import csr_matrix
+
+        if overlap_tol is not None:
+            check_overlaps(pos, cell, overlap_tol)
+        lub = csr_matrix((3 * n, 3 * n))
     rows_m = (np.flatnonzero(mob)[:, None] * 3 + np.arange(3)).ravel()
     rows_f = (np.flatnonzero(fixed)[:, None] * 3 + np.arange(3)).ravel()
     nm, nf = rows_m.size, rows_f.size
@@ -176,8 +192,13 @@ def _solve(pos, cell, fixed, flow, gravity, tol, lub_cutoff, min_gap, overlap_to
 
     a_op = LinearOperator((3 * n, 3 * n), matvec=apply, dtype=float)
     m_op = LinearOperator((3 * n, 3 * n), matvec=precondition, dtype=float)
-    z, info = gmres(a_op, rhs[order], M=m_op, rtol=gmres_tol, atol=0.0, restart=restart,
-                    maxiter=maxiter, callback=callback, callback_type="pr_norm")
+    if x0 is not None:
+        x0 = np.asarray(x0, float).ravel()
+        if x0.shape != (3 * n,):
+            raise ValueError(f"x0 must have shape ({3 * n},), got {x0.shape}")
+    z, info = gmres(a_op, rhs[order], x0=x0, M=m_op, rtol=gmres_tol, atol=0.0,
+                    restart=restart, maxiter=maxiter, callback=callback,
+                    callback_type="pr_norm")
     # the true residual (GMRES monitors its preconditioned one): one more product
     b = rhs[order]
     true_res = float(np.linalg.norm(b - apply(z)) / max(np.linalg.norm(b), 1e-300))
@@ -191,4 +212,4 @@ def _solve(pos, cell, fixed, flow, gravity, tol, lub_cutoff, min_gap, overlap_to
     v[fixed] = w0[fixed]
     v[fixed, 2] += flow
     return v, dict(iterations=count[0], residual=true_res, fixed_forces=z[nm:].reshape(-1, 3),
-                   lubrication_nonzeros=int(lub.nnz))
+                   lubrication_nonzeros=int(lub.nnz), solution=z)

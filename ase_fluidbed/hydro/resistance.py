@@ -293,8 +293,9 @@ class HydroSolution:
         ``V`` of eq. (2) [U0]; fixed spheres carry their prescribed velocity.
     components : tuple of int
         Components solved (``(0, 2)`` for planar scenes).
-    resistance : ndarray, shape (nc N, nc N)
-        ``R = (M^inf)^-1 + R_lub`` in those components [6 pi mu a].
+    resistance : ndarray, shape (nc N, nc N), or None
+        ``R = (M^inf)^-1 + R_lub`` in those components [6 pi mu a]; ``None`` from the
+        matrix-free solve, which never forms it.
     fixed : ndarray of bool, shape (N,)
     flow : float
         ``u^inf`` [U0].
@@ -315,6 +316,11 @@ class HydroSolution:
         the hydrodynamic force ``-[R_FM (U_M - u) + R_FF (U_F - u)]`` (what its support
         must hold).  Units ``6 pi mu a U0``; shape ``(N, 3)``; no ``y`` force in planar scenes.
         """
+        if self.resistance is None:
+            raise NotImplementedError(
+                "forces need the resistance matrix, which the matrix-free solve "
+                "(linear_solver='matrix_free') never forms; it gives terminal velocities "
+                "only (what the dynamics uses). Use another linear_solver for forces.")
         u = np.asarray(velocities, float).reshape(-1, 3)
         n = u.shape[0]
         comps = list(self.components)
@@ -472,7 +478,7 @@ def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, 
     return system.solution(cholesky_solve(_factor_mm(system.r_mm), system.rhs))
 
 
-LINEAR_SOLVERS = ("direct", "mixed", "cg")
+LINEAR_SOLVERS = ("direct", "mixed", "cg", "matrix_free")
 
 
 
@@ -497,15 +503,22 @@ class TerminalVelocitySolver:
       than ``cg_refactor`` iterations triggers a fresh factorization for the next call.
       In both iterative modes a solve that does not converge in ``cg_maxiter``
       iterations is redone directly in double precision.
+      ``"matrix_free"``: no dense matrix at all — spectral Ewald products of ``M^inf`` and
+      a sparse ``R_lub`` in GMRES to the relative residual ``cg_tol``, warm-started from
+      the last solution (:mod:`~ase_fluidbed.hydro.matrix_free`; for large 3D beds, where
+      the dense path's ``O(N^2)`` memory and ``O(N^3)`` time do not fit).  ``refresh``
+      does not apply (no far field is stored), and the solution carries no resistance
+      matrix, so forces (``HydroSolution.forces_at``) are not available.
 
     Parameters
     ----------
     settings : HydroSettings
     refresh : float
         Largest displacement [a] of any sphere before ``M^inf`` is rebuilt.
-    linear_solver : "direct" | "mixed" | "cg"
+    linear_solver : "direct" | "mixed" | "cg" | "matrix_free"
     cg_tol : float
-        Relative residual ``||b - R_MM x|| / ||b||`` at which the iterations stop.
+        Relative residual ``||b - R_MM x|| / ||b||`` at which the iterations stop (for
+        ``"matrix_free"``: of its GMRES).
     cg_refactor : int
         ``"cg"``: iterations above which the preconditioner is refactorized.
     cg_maxiter : int
@@ -558,6 +571,7 @@ class TerminalVelocitySolver:
         """Forget the cached far field and factorization."""
         self._ref = self._key = self._far_inverse = None
         self._factor = self._factor_key = self._last_x = None
+        self._operator = self._operator_key = None  # the matrix-free spectral Ewald product
         self.lubrication_pairs.reset()
 
     def solve(self, positions, cell, fixed, *, flow=0.0, gravity=-1.0, fixed_velocity=None,
@@ -574,6 +588,9 @@ class TerminalVelocitySolver:
                                fixed_velocity=fixed_velocity, check=check)
 
     def _solve(self, positions, cell, fixed, *, flow, gravity, fixed_velocity, check):
+        if self.linear_solver == "matrix_free":
+            return self._solve_matrix_free(positions, cell, fixed, flow=flow, gravity=gravity,
+                                           fixed_velocity=fixed_velocity, check=check)
         overlap_tol = None
         if check:
             positions = check_positions(positions)
@@ -624,6 +641,35 @@ class TerminalVelocitySolver:
                 self._factor = None  # refactorize at the next call
         self._last_x = x
         return system.solution(x)
+
+    def _solve_matrix_free(self, positions, cell, fixed, *, flow, gravity, fixed_velocity,
+                           check):
+        from .matrix_free import matrix_free_terminal_velocities
+        from .spectral_ewald import SpectralEwaldMobility
+
+        positions = check_positions(positions) if check else positions
+        cell = check_cell(cell) if check else cell
+        if cell is None:
+            raise ValueError("linear_solver='matrix_free' needs a periodic cell (its far "
+                             "field is a spectral Ewald sum)")
+        n = positions.shape[0]
+        fixed = np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).reshape(n)
+        key = (tuple(cell), self.settings.tol, n, np.packbits(fixed).tobytes())
+        if self._operator_key != key:  # another cell or problem: a new operator, no warm start
+            self._operator_key = key
+            self._operator = SpectralEwaldMobility(cell, self.settings.tol)
+            self._last_x = None
+        st = self.settings
+        v, info = matrix_free_terminal_velocities(
+            positions, cell, fixed, flow=flow, gravity=gravity, tol=st.tol,
+            lub_cutoff=st.lub_cutoff, min_gap=st.min_gap,
+            overlap_tol=st.overlap_tol if check else None, fixed_velocity=fixed_velocity,
+            gmres_tol=self.cg_tol, operator=self._operator, lubrication=st.lubrication,
+            x0=self._last_x)
+        self._last_x = info["solution"]
+        self.solves += 1
+        self.cg_iterations += info["iterations"]
+        return HydroSolution(v, (0, 1, 2), None, fixed, float(flow))
 
     def _factorize(self, system, precision="double"):
         self.factorizations += 1
