@@ -188,8 +188,9 @@ def _run(atoms, dyn, flag, mode, traj_path, ckpt_path, settings, sample_every, c
 
     if mode == "w":
         # validate the start (positions, overlaps, cell, velocities: the first hydrodynamic
-        # solve) before anything is written, so a rejected start leaves nothing to resume
-        atoms.get_forces()
+        # solve) before anything is written, so a rejected start leaves nothing to resume;
+        # terminal velocities, not forces: every linear solver gives those
+        atoms.calc.get_property("terminal_velocities", atoms)
     _check_bed(atoms, gravity)
     t_wall = _time.perf_counter()
     steps_done = 0
