@@ -14,6 +14,10 @@ import numpy as np
 from scipy.linalg import lapack
 
 
+PRECISIONS = ("double", "single")
+"""Arithmetic of a factorization (LAPACK ``dpotrf`` / ``spotrf``)."""
+
+
 def cholesky_factor(a, precision="double"):
     """Upper Cholesky factor ``U`` (``a = U^T U``) of an SPD matrix, shape ``(n, n)``.
 
@@ -30,8 +34,8 @@ def cholesky_factor(a, precision="double"):
     ``benchmarks/bench_performance.py`` machine), and the copy into column-major order is
     the one ``potrf`` makes of a row-major input anyway.
     """
-    if precision not in ("double", "single"):
-        raise ValueError(f"precision must be 'double' or 'single', got {precision!r}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     dtype = np.float32 if precision == "single" else np.float64
     lt = np.array(np.asarray(a).T, dtype=dtype, order="F")
     potrf = lapack.spotrf if precision == "single" else lapack.dpotrf

@@ -23,13 +23,13 @@ from scipy.linalg import lapack
 
 from .ewald import free_space_mobility, periodic_mobility
 from .planar_table import planar_periodic_mobility
-from .iterative import cholesky_factor, cholesky_solve, preconditioned_cg
+from .iterative import PRECISIONS, cholesky_factor, cholesky_solve, preconditioned_cg
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_matrix
 from .pairs import VerletPairs, max_displacement
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
 PLANAR_TOL = 1e-12
-FAR_FIELD_PRECISIONS = ("double", "single")
+FAR_FIELD_PRECISIONS = PRECISIONS
 
 
 def is_planar(positions, tol=PLANAR_TOL):
@@ -550,8 +550,8 @@ class TerminalVelocitySolver:
         if not (int(cg_maxiter) >= 1 and 0 <= int(cg_refactor) <= int(cg_maxiter)):
             raise ValueError(f"need 0 <= cg_refactor <= cg_maxiter and cg_maxiter >= 1, got "
                              f"{cg_refactor!r}, {cg_maxiter!r}")
-        if cg_preconditioner not in ("single", "double"):
-            raise ValueError(f"cg_preconditioner must be 'single' or 'double', got "
+        if cg_preconditioner not in PRECISIONS:
+            raise ValueError(f"cg_preconditioner must be one of {PRECISIONS}, got "
                              f"{cg_preconditioner!r}")
         self.settings = settings
         self.refresh = float(refresh)
@@ -637,8 +637,8 @@ class TerminalVelocitySolver:
             self.cg_iterations += its
             if not ok:
                 x = cholesky_solve(self._factorize(system), system.rhs)
-            elif its > self.cg_refactor:
-                self._factor = None  # refactorize at the next call
+            elif self.linear_solver == "cg" and its > self.cg_refactor:
+                self._factor = None  # refactorize at the next call ("mixed" always does)
         self._last_x = x
         return system.solution(x)
 
