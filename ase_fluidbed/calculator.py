@@ -129,6 +129,11 @@ class StokesianCalculator(Calculator):
             if not np.isfinite(float(p[key])):
                 raise ValueError(f"{key} must be finite, got {p[key]!r}")
         settings = HydroSettings(**{k: p[k] for k in self._HYDRO_KEYS})
+        # the matrix-free solve forms no resistance matrix: velocities only (ASE then
+        # raises PropertyNotImplementedError for forces)
+        self.implemented_properties = (["terminal_velocities"]
+                                       if p["linear_solver"] == "matrix_free"
+                                       else list(type(self).implemented_properties))
         self._solver = TerminalVelocitySolver(settings, refresh=float(p["far_field_refresh"]),
                                               linear_solver=p["linear_solver"],
                                               cg_tol=float(p["cg_tol"]))

@@ -56,7 +56,8 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
                         "large 3D beds)")
     h.add_argument("--cg-tol", type=float, default=d["cg_tol"],
                    help="relative residual at which the conjugate gradients of "
-                        "--linear-solver mixed or cg stop; default 1e-8")
+                        "--linear-solver mixed or cg, or the GMRES of matrix_free, stop; "
+                        "default 1e-8")
     h.add_argument("--far-field-precision", choices=("double", "single"),
                    default=d["far_field_precision"],
                    help="arithmetic of the far-field inversion (M_inf)^-1: single is ~2x "

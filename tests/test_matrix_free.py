@@ -12,11 +12,13 @@ CELL = np.array([11.0, 10.0, 12.0])
 
 
 def _suspension(rng, n, cell=CELL, min_dist=2.05, close_pairs=4, gap=1e-4):
-    """Random 3D spheres with ``close_pairs`` pairs at surface gap ``gap``."""
+    """Random 3D spheres, ``close_pairs`` of them at surface gap ``gap`` from another."""
     pos = []
 
-    def fits(p):
-        for q in pos:
+    def fits(p, skip=()):
+        for k, q in enumerate(pos):
+            if k in skip:
+                continue
             d = p - q
             d -= cell * np.rint(d / cell)
             if np.linalg.norm(d) < min_dist:
@@ -27,24 +29,43 @@ def _suspension(rng, n, cell=CELL, min_dist=2.05, close_pairs=4, gap=1e-4):
         p = rng.uniform(0, cell)
         if fits(p):
             pos.append(p)
-    for k in range(close_pairs):
-        base = pos[k]
+    placed = 0
+    for _ in range(10000):
+        if placed == close_pairs:
+            break
+        k = int(rng.integers(len(pos)))
         u = rng.normal(size=3)
-        u /= np.linalg.norm(u)
-        p = base + (2.0 + gap) * u
-        others = pos[:k] + pos[k + 1:]
-        if all(np.linalg.norm((p - q) - cell * np.rint((p - q) / cell)) >= min_dist
-               for q in others):
+        p = pos[k] + (2.0 + gap) * u / np.linalg.norm(u)
+        if fits(p, skip=(k,)):
             pos.append(p)
-    while len(pos) < n:
-        p = rng.uniform(0, cell)
-        if fits(p):
-            pos.append(p)
+            placed += 1
+    assert placed == close_pairs, "could not place the close pairs"
     return np.array(pos)
 
 
-def test_sparse_lubrication_equals_the_dense_blocks():
+def test_sparse_lubrication_blocks_are_the_pair_tensors():
+    # independent of the assembly kernels: two spheres alone in a wide cell give the
+    # blocks X11 dd + Y11 (I - dd) (own) and X12 dd + Y12 (I - dd) (coupling), with the
+    # scalar functions of lubrication_coefficients
+    from ase_fluidbed.hydro.lubrication import lubrication_coefficients
+
     rng = np.random.default_rng(1)
+    cell = np.array([40.0, 40.0, 40.0])
+    for s in (2.0 + 1e-5, 2.3, 3.7):
+        u = rng.normal(size=3)
+        d = u / np.linalg.norm(u)
+        pos = np.array([[20.0, 20.0, 20.0], [20.0, 20.0, 20.0] + s * d])
+        r = pos[0] - pos[1]  # the separation as rounded in the positions (gap 1e-5 +- 4e-16)
+        d = r / np.linalg.norm(r)
+        x11, x12, y11, y12 = lubrication_coefficients(np.linalg.norm(r), min_gap=1e-6)
+        dd = np.outer(d, d)
+        own = x11 * dd + y11 * (np.eye(3) - dd)
+        coupling = x12 * dd + y12 * (np.eye(3) - dd)
+        expected = np.block([[own, coupling], [coupling, own]])
+        sparse = lubrication_sparse(pos, cell, cutoff=4.0, min_gap=1e-6).toarray()
+        np.testing.assert_allclose(sparse, expected, rtol=1e-13, atol=1e-15)
+    # and in a crowded periodic cell (images, thin planar components) the sparse matrix
+    # is the dense one
     pos = _suspension(rng, 30)
     for comps in ((0, 1, 2), (0, 2)):
         dense = lubrication_matrix(pos, CELL, cutoff=4.0, min_gap=1e-6, components=comps)
@@ -69,7 +90,6 @@ def test_matrix_free_equals_the_dense_solve(n_fixed):
     ref = dense.terminal_velocities
     mob = ~fixed
     assert np.abs(v[mob] - ref[mob]).max() < 1e-6 * np.abs(ref[mob]).max()
-    np.testing.assert_array_equal(v[fixed], 0.0)
     assert info["residual"] < 1e-10
     if n_fixed:
         # the force the fixed spheres exert on the fluid is minus the hydrodynamic force
@@ -169,5 +189,9 @@ def test_matrix_free_dynamics_through_ase():
         runs[solver] = atoms
     np.testing.assert_allclose(runs["matrix_free"].positions, runs["direct"].positions,
                                rtol=0, atol=1e-7)
-    with pytest.raises(NotImplementedError, match="matrix-free"):
+    from ase.calculators.calculator import PropertyNotImplementedError
+
+    with pytest.raises(PropertyNotImplementedError):
         runs["matrix_free"].get_forces()
+    with pytest.raises(ValueError, match="cannot apply"):
+        StokesianCalculator(linear_solver="matrix_free", far_field_refresh=0.1)

@@ -173,8 +173,10 @@ def test_planar_table_upper_triangle_is_that_of_the_full_matrix():
 
 
 def test_lubrication_coefficients_equal_two_body_minus_rpy_inverse():
-    # the jitted pair kernel against the same formula composed from the public numpy
-    # functions: J&O at max(s, 2 + min_gap) minus the two-sphere RPY inverse at s
+    # the pair kernel's clamp to min_gap and RPY subtraction against the same formula
+    # composed from the public functions (the J&O values themselves are checked against
+    # published tables in test_two_body.py): J&O at max(s, 2 + min_gap) minus the
+    # two-sphere RPY inverse at s
     from ase_fluidbed.hydro.lubrication import lubrication_coefficients
     from ase_fluidbed.hydro.rpy import rpy_pair_coefficients
 
@@ -186,3 +188,7 @@ def test_lubrication_coefficients_equal_two_body_minus_rpy_inverse():
     expected = np.stack([x11 - d_par, x12 + m_par * d_par, y11 - d_perp, y12 + m_perp * d_perp])
     got = lubrication_coefficients(s, min_gap=min_gap)
     np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-15)
+    assert lubrication_coefficients(2.5).shape == (4,)
+    for bad, kw in ((np.nan, {}), (-1.0, {}), (2.5, dict(min_gap=0.0))):
+        with pytest.raises(ValueError):
+            lubrication_coefficients(bad, **kw)

@@ -41,6 +41,8 @@ import numpy as np
 
 from .pairs import pairs_within
 from .rpy import rpy_fg, rpy_pair_coefficients
+# numba's on-disk cache (cache=True) keys a kernel on its own file: after editing
+# two_body.py or rpy.py, clear __pycache__ so that the kernels here are recompiled
 from .two_body import _resistance_point, point_tables, two_body_rigid_sums
 from .validation import raise_overlaps
 
@@ -61,18 +63,24 @@ def lubrication_coefficients(s, *, min_gap=DEFAULT_MIN_GAP):
 
     Returns
     -------
-    ndarray, shape (4, K)
+    ndarray, shape (4,) + s.shape
         ``X11, X12, Y11, Y12`` of ``R_2B - (M_2B^inf)^-1`` [6 pi mu a].
     """
-    s = np.ascontiguousarray(s, dtype=float).ravel()
-    out = np.empty((4, s.size))
-    _distinct_pair_coefficients(s, np.arange(s.size), float(min_gap), *point_tables(), out)
-    return out
+    if not min_gap > 0:
+        raise ValueError(f"min_gap must be positive, got {min_gap!r}")
+    arr = np.asarray(s, dtype=float)
+    if not (np.isfinite(arr).all() and (arr > 0).all()):
+        raise ValueError("separations must be finite and positive [a]")
+    flat = np.ascontiguousarray(arr).ravel()
+    out = np.empty((4, flat.size))
+    _distinct_pair_coefficients(flat, np.arange(flat.size), float(min_gap), *point_tables(),
+                                out)
+    return out.reshape((4,) + arr.shape)
 
 
 @nb.njit(cache=True)
 def _distinct_pair_coefficients(s, cols, min_gap, coef, tail, values, u0, h, at_contact,
-                                x_switch, out):
+                                x_switch, y_min, out):
     """``out[:, p]`` = the lubrication functions of pair ``p = cols[q]`` at separation ``s[p]``.
 
     ``R_2B`` at ``max(s, 2 + min_gap)`` (Jeffrey & Onishi 1984, :mod:`.two_body`) minus the
@@ -86,7 +94,7 @@ def _distinct_pair_coefficients(s, cols, min_gap, coef, tail, values, u0, h, at_
         r = s[p]
         xi = max(r, 2.0 + min_gap) - 2.0
         x11, x12, y11, y12 = _resistance_point(xi, coef, tail, values, u0, h, at_contact,
-                                               x_switch, ser)
+                                               x_switch, y_min, ser)
         f, g = rpy_fg(r)
         m_par = f + g
         m_perp = f

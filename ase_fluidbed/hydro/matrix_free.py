@@ -92,8 +92,10 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
     velocities : ndarray, shape (N, 3)
         ``V`` [U0]; fixed spheres carry their prescribed velocity.
     info : dict
-        ``iterations`` (GMRES inner iterations), ``fixed_forces`` (``F_F``, shape
-        ``(N_F, 3)``, the hydrodynamic force the supports hold [6 pi mu a U0]),
+        ``iterations`` (GMRES inner iterations), ``fixed_forces`` (``F_F = [R W]_F``,
+        shape ``(N_F, 3)`` [6 pi mu a U0]: the force the fixed spheres exert on the fluid,
+        i.e. the force their supports exert on them, minus the hydrodynamic force
+        ``HydroSolution.forces_at`` reports),
         ``residual`` (the true relative residual ``||b - A x|| / ||b||``),
         ``lubrication_nonzeros`` (stored entries of the sparse ``R_lub``) and ``solution``
         (the unknowns ``(W_M, F_F)``, for ``x0``).

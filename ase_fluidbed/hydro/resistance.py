@@ -121,8 +121,9 @@ def _spd_inverse(a, what, dtype=None):
 def _symmetric_from_upper(u, out):
     """``out`` (float64) = the symmetric matrix whose upper triangle is that of ``u``.
 
-    potri fills the upper triangle only; one pass here costs ~0.2 ms at n = 532 against
-    ~1.5 ms for the fancy-indexed copy plus a dtype conversion.
+    potri fills one triangle only (here the lower one of a column-major array, which is
+    the upper one of its row-major transpose); one pass costs ~0.2 ms at n = 532 against
+    ~1.5 ms for a fancy-indexed copy plus a dtype conversion.
     """
     n = u.shape[0]
     for i in range(n):
@@ -506,9 +507,14 @@ class TerminalVelocitySolver:
       ``"matrix_free"``: no dense matrix at all — spectral Ewald products of ``M^inf`` and
       a sparse ``R_lub`` in GMRES to the relative residual ``cg_tol``, warm-started from
       the last solution (:mod:`~ase_fluidbed.hydro.matrix_free`; for large 3D beds, where
-      the dense path's ``O(N^2)`` memory and ``O(N^3)`` time do not fit).  ``refresh``
-      does not apply (no far field is stored), and the solution carries no resistance
-      matrix, so forces (``HydroSolution.forces_at``) are not available.
+      the dense path's ``O(N^2)`` memory and ``O(N^3)`` time do not fit).  No far-field
+      matrix exists, so ``refresh`` and the far-field knobs of the settings other than
+      ``tol`` are refused; the solve is always 3D (a planar scene gets ``V_y = 0``), the
+      lubrication pairs are searched afresh at every call, ``cg_maxiter`` does not apply
+      (GMRES restarts every 60 iterations, at most 20 times) and a GMRES that does not
+      converge raises ``RuntimeError`` (there is no dense fallback at the sizes this mode
+      is for).  The solution carries no resistance matrix, so forces
+      (``HydroSolution.forces_at``) are not available.
 
     Parameters
     ----------
@@ -550,6 +556,16 @@ class TerminalVelocitySolver:
         if not (int(cg_maxiter) >= 1 and 0 <= int(cg_refactor) <= int(cg_maxiter)):
             raise ValueError(f"need 0 <= cg_refactor <= cg_maxiter and cg_maxiter >= 1, got "
                              f"{cg_refactor!r}, {cg_maxiter!r}")
+        if linear_solver == "matrix_free":
+            ignored = [name for name, on in (
+                ("refresh", float(refresh) != 0.0), ("xi", settings.xi is not None),
+                ("far_field", settings.far_field != "auto"),
+                ("table_spacing", settings.table_spacing is not None),
+                ("far_field_precision", settings.far_field_precision != "double")) if on]
+            if ignored:
+                raise ValueError(f"linear_solver='matrix_free' forms no far-field matrix, so "
+                                 f"{', '.join(ignored)} cannot apply; leave them at their "
+                                 "defaults")
         if cg_preconditioner not in PRECISIONS:
             raise ValueError(f"cg_preconditioner must be one of {PRECISIONS}, got "
                              f"{cg_preconditioner!r}")

@@ -280,13 +280,14 @@ def _horner_point(coef, tail, yp, out, p):
     # Points far apart need few terms: stop where tail[j] y^j < 1e-18 (tail is the
     # non-increasing bound on the remaining coefficients).
     nterm = J
-    if yp < 1.0:
+    ay = abs(yp)  # |y|: the u-table's padding nodes beyond y = 0 have y < 0
+    if ay < 1.0:
         w = 1.0
         for j in range(J):
             if tail[j] * w < 1e-18:
                 nterm = max(j, 1)
                 break
-            w *= yp
+            w *= ay
     for r in range(nrow):
         acc = coef[r, nterm - 1]
         for j in range(nterm - 2, -1, -1):
@@ -313,8 +314,11 @@ def _horner(coef, tail, y):
 # function of u = ln(1 - y) the remainder is smooth (its non-analytic pieces at y = 1 are
 # (1 - y)^k ln(1 - y) = u e^{ku}), so it is tabulated once on a uniform u grid and
 # interpolated with 4-point Lagrange polynomials (error ~ h^4, ~1e-15 at h = 0.001,
-# tests/test_two_body.py); far apart (y < _TABLE_Y_MIN) Horner needs few terms and is used.
-_TABLE_Y_MIN = 0.3
+# tests/test_two_body.py).  The table spans y in [0.05, 1), s < 8.9: the whole range of a
+# lubrication cutoff; there its 4-point stencil costs less than Horner (~20 against
+# ~100 ns a pair at y ~ 0.2, the cutoffs 4-6 of the paper's thin cell) and agrees with it
+# to 3e-14.  Beyond, Horner needs at most 14 terms and is exact at s = inf.
+_TABLE_Y_MIN = 0.05
 _TABLE_U_MIN = math.log(1e-15)
 _TABLE_H = 0.001
 
@@ -349,16 +353,17 @@ _SERIES_TABLES = {}
 
 
 def _series_table(order):
-    if order not in _SERIES_TABLES:
+    key = (order, _TABLE_Y_MIN)
+    if key not in _SERIES_TABLES:
         tab = _tables(order)
         u_max = math.log1p(-_TABLE_Y_MIN) + 3 * _TABLE_H
         n = int(math.ceil((u_max - _TABLE_U_MIN) / _TABLE_H)) + 4
         u0 = _TABLE_U_MIN - 2 * _TABLE_H
         u = u0 + _TABLE_H * np.arange(n)
         y = -np.expm1(u)
-        _SERIES_TABLES[order] = (np.ascontiguousarray(_horner(tab["coef"], tab["tail"], y)), u0,
-                                 tab["coef"].sum(axis=1))
-    return _SERIES_TABLES[order]
+        _SERIES_TABLES[key] = (np.ascontiguousarray(_horner(tab["coef"], tab["tail"], y)), u0,
+                               tab["coef"].sum(axis=1))
+    return _SERIES_TABLES[key]
 
 
 def _series(tab, order, y, one_m_y):
@@ -387,13 +392,13 @@ _TABLE_CONTACT = math.exp(_TABLE_U_MIN)
 
 
 @nb.njit(cache=True, inline="always")
-def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, ser):
+def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, y_min, ser):
     """``X11A, X12A, Y11A, Y12A`` at one gap ``xi = s - 2 > 0`` (``inf`` allowed).
 
     The matched form of the module docstring: J&O's singular parts in closed form
     (eqs 3.17, 4.15-4.16) plus the remainder series (Horner far apart, the u-table near
-    contact); ``x_switch`` is where the logarithms change variable (``_X_SWITCH``) and
-    ``ser`` a (4, 1) scratch array.  Jitted so that the lubrication of a
+    contact); ``x_switch`` is where the logarithms change variable (``_X_SWITCH``),
+    ``y_min`` where the u-table starts (``_TABLE_Y_MIN``) and ``ser`` a (4, 1) scratch array.  Jitted so that the lubrication of a
     whole pair list is one compiled loop (:mod:`.lubrication`).
     """
     s = 2.0 + xi
@@ -403,7 +408,7 @@ def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, ser):
     # 1 - x^2 = xi (4 + xi) / s^2 avoids the cancellation near contact; far away (and
     # at s = inf) 1 - y itself is exact enough.
     one_m_y = xi * (4.0 + xi) / (s * s) if near else 1.0 - y
-    if y < _TABLE_Y_MIN:
+    if y < y_min:
         _horner_point(coef, tail, y, ser, 0)
     elif one_m_y <= _TABLE_CONTACT:
         # beyond the table (1 - y < 1e-15) the remainder equals its contact value to ~1e-40
@@ -431,11 +436,11 @@ def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, ser):
 
 
 @nb.njit(cache=True)
-def _resistance_kernel(xi, coef, tail, values, u0, h, at_contact, x_switch, out):
+def _resistance_kernel(xi, coef, tail, values, u0, h, at_contact, x_switch, y_min, out):
     ser = np.empty((coef.shape[0], 1))
     for p in range(xi.size):
         x11, x12, y11, y12 = _resistance_point(xi[p], coef, tail, values, u0, h, at_contact,
-                                               x_switch, ser)
+                                               x_switch, y_min, ser)
         out[0, p] = x11
         out[1, p] = x12
         out[2, p] = y11
@@ -443,7 +448,7 @@ def _resistance_kernel(xi, coef, tail, values, u0, h, at_contact, x_switch, out)
 
 
 @lru_cache(maxsize=4)
-def _point_arrays(order):
+def _point_arrays(order, y_min):
     tab = _tables(order)
     values, u0, at_contact = _series_table(order)
     return (np.ascontiguousarray(tab["coef"]), np.ascontiguousarray(tab["tail"]), values,
@@ -453,9 +458,11 @@ def _point_arrays(order):
 def point_tables(order=DEFAULT_ORDER):
     """The arguments of :func:`_resistance_point` after ``xi`` (bar the scratch array).
 
-    The switch ``_X_SWITCH`` is read here, at call time, not compiled into the kernel.
+    The switches ``_X_SWITCH`` and ``_TABLE_Y_MIN`` are read here, at call time, not
+    compiled into the kernel.
     """
-    return _point_arrays(int(order)) + (float(_X_SWITCH),)
+    return _point_arrays(int(order), float(_TABLE_Y_MIN)) + (float(_X_SWITCH),
+                                                              float(_TABLE_Y_MIN))
 
 
 def _evaluate(xi, order=DEFAULT_ORDER, rigid=False):
