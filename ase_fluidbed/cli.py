@@ -42,9 +42,8 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
                    help="far field only: R = (M_inf)^-1")
     h.add_argument("--far-field-refresh", type=float, default=d["far_field_refresh"],
                    help="rebuild M_inf only after a sphere moved this far [a] (0 = every "
-                        "step, the paper's model; 0.1 in the measured recommendation, with "
-                        "--min-gap 1e-4 --far-field-precision single --linear-solver mixed "
-                        "--cg-tol 1e-4: benchmarks/results/bench_performance.md; 0.05 in "
+                        "step, the paper's model; 0.2 in the measured recommendation, "
+                        "benchmarks/results/bench_performance.md and the README; 0.05 in "
                         "the sweeps)")
     h.add_argument("--linear-solver", choices=("direct", "mixed", "cg", "matrix_free"),
                    default=d["linear_solver"],
@@ -61,7 +60,7 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
     h.add_argument("--far-field-precision", choices=("double", "single"),
                    default=d["far_field_precision"],
                    help="arithmetic of the far-field inversion (M_inf)^-1: single is ~2x "
-                        "faster, velocity error 2.3e-6 of max |V| on the paper's bed "
+                        "faster, velocity error ~3e-6 of max |V| on the paper's bed "
                         "(benchmarks/bench_performance.py); default double")
     s = p.add_argument_group("scene")
     s.add_argument("--scene", default="paper_bed",

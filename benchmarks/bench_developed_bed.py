@@ -5,7 +5,8 @@ the bed is still expanding and the spheres move slowly: the far field (``far_fie
 is rebuilt there about once in 13 steps.  In the developed bed the spheres move faster and
 it is rebuilt about every third step.  This script starts from the quick grid's (0.3, 10)
 point at t = 1000 a/U0 (``results/state_u0.3_St10_t1000.npz``: positions and velocities)
-and times the recommended and fastest settings that ``bench_performance.py`` chose (read
+and times the recommended and fastest settings that ``bench_performance.py`` chose (and
+the recommended knobs at the default time step, when it chose another one; read
 from ``results/bench_performance.json``; the settings below when it is missing), the
 sweeps' setting and the paper's model side by side, interleaved in chunks of 20 steps,
 each chunk against a 798 x 798 Cholesky timed just before it.
@@ -47,7 +48,7 @@ def chosen_settings():
     out = {}
     if path.exists():
         perf = json.loads(path.read_text())
-        for label in ("recommended", "fastest"):
+        for label in ("recommended", "fastest", "recommended_default_dt"):
             run = perf.get(label + "_run")
             if run:
                 out[label] = (dict(run["knobs"]), float(run["dt"]))

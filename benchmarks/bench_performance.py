@@ -48,9 +48,11 @@ REFERENCE_DT = 0.01
 DEFAULT = dict(tol=1e-6, lub_cutoff=4.0, min_gap=1e-6, far_field_refresh=0.0)
 DEFAULT_DT = 0.05
 # The runs of (b) vary one knob at a time from this base: the defaults with the far field
-# reused (refresh 0.1 a).  From the defaults themselves (M^inf rebuilt every step, ~60 %
-# of a step) the cost differences of the other knobs drown in the rebuild.
-BASE = dict(DEFAULT, far_field_refresh=0.1)
+# reused (refresh 0.1 a) and the lubrication range of 5 a.  From the defaults themselves
+# (M^inf rebuilt every step, ~60 % of a step) the cost differences of the other knobs
+# drown in the rebuild; and the default range of 4 a alone moves E-bar by 1.1 % over a
+# 20 a/U0 run (0.8 % over 8), which would leave no error budget for any other knob.
+BASE = dict(DEFAULT, far_field_refresh=0.1, lub_cutoff=5.0)
 SWEEPS = {
     "tol": [1e-3, 1e-4, 1e-5, 1e-6, 1e-7],
     "lub_cutoff": [2.5, 3.0, 3.5, 4.0, 5.0],
@@ -262,12 +264,28 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="shorter runs, fewer settings")
     ap.add_argument("--run-time", type=float, default=20.0)
+    ap.add_argument("--combinations-only", action="store_true",
+                    help="keep the knob rows of results/bench_performance.json and redo only "
+                         "the choice and the combination runs (with a new reference run)")
     args = ap.parse_args()
     t_run = 8.0 if args.quick else args.run_time
     rounds = 6 if args.quick else 2 * DEVELOPED_CHUNKS
+    t_spin = 10.0 if args.quick else 20.0
+    if args.combinations_only:
+        import json
+
+        payload = json.loads((RESULTS / "bench_performance.json").read_text())
+        t_run = payload["run_time"]
+        t_spin = payload.get("state_time", 10.0 if t_run < 20 else 20.0)
+        rounds = 6 if t_run < 20 else 2 * DEVELOPED_CHUNKS
+        state = fluidized_state(t_spin)
+        print(f"reference run over {t_run} a/U0 from the state at t = {t_spin} ...")
+        ref_run = short_run(state, REFERENCE, REFERENCE_DT, t_run)
+        choose_and_combine(payload, state, ref_run, t_run, rounds)
+        return
     chol = cholesky_unit()
     print(f"one 798x798 Cholesky: {chol * 1e3:.2f} ms (median)")
-    state = fluidized_state(10.0 if args.quick else 20.0)
+    state = fluidized_state(t_spin)
     pos = state.positions
     cell = np.diag(state.cell[:]).copy()
     fixed = fixed_mask(state)
@@ -279,7 +297,7 @@ def main():
     ref_err = {k: block_error(ref_run[s]) if k != "V_H" else float("nan")
                for k, s in (("E_mean", "E_series"), ("H_mean", "H_series"), ("V_H", None))}
     payload = dict(machine=machine(), cholesky_798_s=chol, flow=FLOW, stokes=STOKES,
-                   run_time=t_run, reference=dict(knobs=REFERENCE, dt=REFERENCE_DT,
+                   run_time=t_run, state_time=t_spin, reference=dict(knobs=REFERENCE, dt=REFERENCE_DT,
                                                   **{k: v for k, v in ref_run.items()
                                                      if not k.endswith("series")},
                                                   block_errors=ref_err),
@@ -338,6 +356,16 @@ def main():
                       f"{dev['quartiles'][0]:.2f}-{dev['quartiles'][1]:.2f}), far field built "
                       f"{dev['builds']} times in {dev['solves']} solves")
         payload["knobs"][knob] = rows
+    choose_and_combine(payload, state, ref_run, t_run, rounds)
+
+
+def choose_and_combine(payload, state, ref_run, t_run, rounds):
+    """Pick the recommended and fastest settings from the knob rows and time them together.
+
+    Also times the recommended knobs at the default time step when the recommendation
+    changed it (the issue's target is a cost per *step*; the choice is per simulated time).
+    Saves the JSON, the table and the figure.
+    """
     # recommended: per knob, among the settings with every observable within OBS_TOL and
     # dV/V below VEL_TOL, the cheapest per simulated time (in Cholesky units, chunk
     # medians; in the developed bed when it was measured, which is where long runs spend
@@ -362,15 +390,22 @@ def main():
         rec[knob] = best["value"]
         fast[knob] = cheapest["value"]
     payload["first_pass"] = dict(recommended=dict(rec), fastest=dict(fast))
+    payload.pop("second_pass", None)
     for choice in (rec, fast):
         second_pass(payload, choice, cost, rounds)
     payload["recommended"] = rec
     payload["fastest"] = fast
-    combos = {label: knob_setting(choice) for label, choice in (("recommended", rec),
-                                                                ("fastest", fast))}
+    choices = {"recommended": rec, "fastest": fast}
+    if rec.get("dt") not in (None, DEFAULT_DT):
+        choices["recommended_default_dt"] = dict(rec, dt=DEFAULT_DT)
+    else:
+        payload.pop("recommended_default_dt", None)
+        payload.pop("recommended_default_dt_run", None)
+    combos = {label: knob_setting(choice) for label, choice in choices.items()}
     developed = dict(zip(combos, developed_costs(list(combos.values()),
                                                  rounds=3 * DEVELOPED_CHUNKS)))
-    for label, choice in (("recommended", rec), ("fastest", fast)):
+    for label, choice in choices.items():
+        payload[label] = choice
         payload[label + "_run"] = combination_run(state, choice, ref_run, t_run)
         payload[label + "_run"]["developed"] = developed[label]
         r = payload[label + "_run"]
@@ -469,12 +504,14 @@ def write_table(payload):
                                          f"{' and '.join(SECOND_PASS)} re-chosen at that "
                                          "combination"),
                         ("fastest", "per knob the cheapest setting within the same error "
-                                    "bounds, ties or not")):
+                                    "bounds, ties or not"),
+                        ("recommended_default_dt", f"the recommended knobs at the default "
+                                                   f"time step {DEFAULT_DT}")):
         r = payload.get(label + "_run")
         if r is None:
             continue
         q = r.get("step_per_cholesky_quartiles", [float("nan")] * 2)
-        lines += ["", f"**{label.capitalize()}** ({what}): knobs {r['knobs']}, dt {r['dt']}: "
+        lines += ["", f"**{label.capitalize().replace('_', ' ')}** ({what}): knobs {r['knobs']}, dt {r['dt']}: "
                   f"{r['seconds_per_step'] * 1e3:.2f} ms/step; {r['step_per_cholesky']:.2f} "
                   f"Cholesky(798) per step (median over {r.get('chunks', 1)} chunks of "
                   f"{r.get('chunk_steps', '-')} steps, each against a Cholesky timed just before "
