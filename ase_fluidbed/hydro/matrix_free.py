@@ -30,8 +30,8 @@ identity plus ``M^inf / m0 - I`` on the range of ``R_lub``, whose eigenvalues st
 lubrication stiffness (``1 / min_gap``).  The stiff modes of ``R_lub`` are the relative
 motions of nearly touching pairs, on which the RPY far field has the mobility
 ``1 - m(2)``: 0.375 along and 0.5625 across the line of centres; ``m0 = 0.5`` sits between
-them (on the N = 1000 bed of ``benchmarks/bench_matrix_free.py``: 43 GMRES iterations at
-``m0 = 1``, 34 at 0.6, 37 at 0.4).
+them (on the N = 1000 bed of ``benchmarks/bench_matrix_free.py``, GMRES iterations to
+1e-6: 43 at ``m0 = 1``, 34 at 0.6, 38 at 0.5, 37 at 0.4 — flat around the choice).
 
 The result is the dense path's answer to within the spectral Ewald accuracy ``tol`` and
 the GMRES tolerance (``tests/test_matrix_free.py``; cost against ``N`` in
