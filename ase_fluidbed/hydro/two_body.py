@@ -343,12 +343,6 @@ def _interp_point(values, u0, h, up, out, p):
                      + w3 * values[r, i + 2])
 
 
-@nb.njit(cache=True)
-def _interp_series_kernel(values, u0, h, u, out):
-    for p in range(u.size):
-        _interp_point(values, u0, h, u[p], out, p)
-
-
 _SERIES_TABLES = {}
 
 
@@ -366,40 +360,16 @@ def _series_table(order):
     return _SERIES_TABLES[key]
 
 
-def _series(tab, order, y, one_m_y):
-    """The remainder series (4, n) at ``y = (2/s)^2``, exact Horner or the u-table."""
-    use = y >= _TABLE_Y_MIN
-    if not use.any():
-        return _horner(tab["coef"], tab["tail"], y)
-    out = np.empty((tab["coef"].shape[0], y.size))
-    if (~use).any():
-        out[:, ~use] = _horner(tab["coef"], tab["tail"], y[~use])
-    values, u0, at_contact = _series_table(order)
-    omy = one_m_y[use]
-    contact = omy <= math.exp(_TABLE_U_MIN)
-    part = np.empty((values.shape[0], omy.size))
-    # beyond the table (1 - y < 1e-15) the remainder equals its contact value to ~1e-40
-    part[:, contact] = at_contact[:, None]
-    if (~contact).any():
-        sub = np.empty((values.shape[0], int((~contact).sum())))
-        _interp_series_kernel(values, u0, _TABLE_H, np.log(omy[~contact]), sub)
-        part[:, ~contact] = sub
-    out[:, use] = part
-    return out
-
-
 _TABLE_CONTACT = math.exp(_TABLE_U_MIN)
 
 
 @nb.njit(cache=True, inline="always")
-def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, y_min, ser):
-    """``X11A, X12A, Y11A, Y12A`` at one gap ``xi = s - 2 > 0`` (``inf`` allowed).
+def _series_point(xi, coef, tail, values, u0, h, at_contact, x_switch, y_min, ser):
+    """The remainder series at one gap ``xi = s - 2`` into ``ser[:, 0]``; returns
+    ``(s, x, y, near, 1 - y)`` with ``x = 2/s``, ``y = x^2``, ``near = x > x_switch``.
 
-    The matched form of the module docstring: J&O's singular parts in closed form
-    (eqs 3.17, 4.15-4.16) plus the remainder series (Horner far apart, the u-table near
-    contact); ``x_switch`` is where the logarithms change variable (``_X_SWITCH``),
-    ``y_min`` where the u-table starts (``_TABLE_Y_MIN``) and ``ser`` a (4, 1) scratch array.  Jitted so that the lubrication of a
-    whole pair list is one compiled loop (:mod:`.lubrication`).
+    Horner far apart (``y < y_min``), the u-table nearer (see ``_TABLE_Y_MIN``), the
+    contact value beyond the table.
     """
     s = 2.0 + xi
     x = 2.0 / s
@@ -416,6 +386,21 @@ def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, y_min
             ser[r, 0] = at_contact[r]
     else:
         _interp_point(values, u0, h, math.log(one_m_y), ser, 0)
+    return s, x, y, near, one_m_y
+
+
+@nb.njit(cache=True, inline="always")
+def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, y_min, ser):
+    """``X11A, X12A, Y11A, Y12A`` at one gap ``xi = s - 2 > 0`` (``inf`` allowed).
+
+    The matched form of the module docstring: J&O's singular parts in closed form
+    (eqs 3.17, 4.15-4.16) plus the remainder series (:func:`_series_point`);
+    ``x_switch`` is where the logarithms change variable (``_X_SWITCH``), ``y_min`` where
+    the u-table starts (``_TABLE_Y_MIN``) and ``ser`` a (4, 1) scratch array.  Jitted so
+    that the lubrication of a whole pair list is one compiled loop (:mod:`.lubrication`).
+    """
+    s, x, y, near, one_m_y = _series_point(xi, coef, tail, values, u0, h, at_contact,
+                                           x_switch, y_min, ser)
     # logs from whichever variable is exact: xi near contact, x far away
     if near:
         log_1my = math.log(xi) + math.log(4.0 + xi) - 2.0 * math.log(s)   # ln(1 - x^2)
@@ -433,6 +418,20 @@ def _resistance_point(xi, coef, tail, values, u0, h, at_contact, x_switch, y_min
     y12 = -(Y_G1 * x / one_m_y + (Y_G2 + Y_G3 * one_m_y) * log_ratio + 2.0 * Y_G3 * x
             + x * ser[3, 0])
     return x11, x12, y11, y12
+
+
+@nb.njit(cache=True)
+def _series_kernel(xi, coef, tail, values, u0, h, at_contact, x_switch, y_min, x_out,
+                   one_m_y_out, out):
+    """:func:`_series_point` over an array of gaps (the rigid sums' series)."""
+    ser = np.empty((coef.shape[0], 1))
+    for p in range(xi.size):
+        _, x, _, _, one_m_y = _series_point(xi[p], coef, tail, values, u0, h, at_contact,
+                                            x_switch, y_min, ser)
+        x_out[p] = x
+        one_m_y_out[p] = one_m_y
+        for r in range(coef.shape[0]):
+            out[r, p] = ser[r, 0]
 
 
 @nb.njit(cache=True)
@@ -473,13 +472,10 @@ def _evaluate(xi, order=DEFAULT_ORDER, rigid=False):
             _resistance_kernel(np.ascontiguousarray(xi, dtype=float), *point_tables(order),
                                out)
         return out[0], out[1], out[2], out[3]
-    tab = _tables(order)
-    s = 2.0 + xi
-    x = 2.0 / s
-    y = x * x
-    near = x > _X_SWITCH
-    one_m_y = np.where(near, xi * (4.0 + xi) / np.where(near, s * s, 1.0), 1.0 - y)
-    series = _series(tab, order, y, one_m_y)           # (4, n): Xe, Xo/x, Ye, Yo/x
+    xi = np.ascontiguousarray(xi, dtype=float)
+    x, one_m_y = np.empty(xi.size), np.empty(xi.size)
+    series = np.empty((4, xi.size))                    # Xe, Xo/x, Ye, Yo/x
+    _series_kernel(xi, *point_tables(order), x, one_m_y, series)
     # X11A + X12A: the closed forms combine to g1/(1+x) - 2 g2 ln(1+x)
     # - g3 [2 (1-x^2) ln(1+x) + 2x], all regular at x = 1 (the singular
     # pieces cancel identically), so this is valid at contact.
