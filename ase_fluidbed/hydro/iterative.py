@@ -10,8 +10,21 @@ solves — ``O(n^2)`` against the ``O(n^3 / 3)`` of a fresh factorization.
 """
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 from scipy.linalg import lapack
+
+
+@nb.njit(cache=True)
+def mirror_upper(a):
+    """Copy the upper triangle of the square matrix ``a`` onto its lower one, in place.
+
+    For the triangle-only outputs of LAPACK (``potri``) and of the planar far-field table.
+    """
+    n = a.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            a[j, i] = a[i, j]
 
 
 PRECISIONS = ("double", "single")

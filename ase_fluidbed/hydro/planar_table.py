@@ -25,6 +25,7 @@ import numba as nb
 import numpy as np
 
 from .ewald import _kvectors, ewald_parameters, real_space_fg, reciprocal_weight, self_mobility
+from .iterative import mirror_upper
 from .rpy import rpy_fg, rpy_fg_nonoverlap
 
 DEFAULT_SPACING = 0.1
@@ -231,15 +232,6 @@ def _planar_mobility_from_table(pos, lengths, values, hx, hz, self_xx, self_zz, 
                 out[i, 0, j, 1] = mxz
                 out[i, 1, j, 0] = mxz
                 out[i, 1, j, 1] = tzz + f + g * dz * dz
-
-
-@nb.njit(cache=True)
-def mirror_upper(a):
-    """Copy the upper triangle of the square matrix ``a`` onto its lower one, in place."""
-    n = a.shape[0]
-    for i in range(n):
-        for j in range(i + 1, n):
-            a[j, i] = a[i, j]
 
 
 def planar_periodic_mobility(positions, cell, *, tol=1e-10, spacing=DEFAULT_SPACING,

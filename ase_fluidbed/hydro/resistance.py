@@ -17,13 +17,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from scipy.linalg import lapack
 
 from .ewald import free_space_mobility, periodic_mobility
 from .planar_table import planar_periodic_mobility
-from .iterative import PRECISIONS, cholesky_factor, cholesky_solve, preconditioned_cg
+from .iterative import (PRECISIONS, cholesky_factor, cholesky_solve, mirror_upper,
+                        preconditioned_cg)
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_matrix
 from .pairs import VerletPairs, max_displacement
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
@@ -112,25 +112,11 @@ def _spd_inverse(a, what, dtype=None):
     inv, info = potri(c, lower=1, overwrite_c=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"inverting {what} failed (LAPACK potri info={info})")
-    out = np.empty(inv.shape)
-    _symmetric_from_upper(inv.T, out)  # the lower column-major triangle, read row-major
+    # potri fills one triangle: the lower one of the column-major array, i.e. the upper
+    # one of its row-major transpose (a sequential copy, then one mirroring pass)
+    out = np.array(inv.T, dtype=np.float64)
+    mirror_upper(out)
     return out
-
-
-@nb.njit(cache=True)
-def _symmetric_from_upper(u, out):
-    """``out`` (float64) = the symmetric matrix whose upper triangle is that of ``u``.
-
-    potri fills one triangle only (here the lower one of a column-major array, which is
-    the upper one of its row-major transpose); one pass costs ~0.2 ms at n = 532 against
-    ~1.5 ms for a fancy-indexed copy plus a dtype conversion.
-    """
-    n = u.shape[0]
-    for i in range(n):
-        for j in range(i, n):
-            v = u[i, j]
-            out[i, j] = v
-            out[j, i] = v
 
 
 def mobility_matrix(positions, cell=None, *, tol=1e-10, xi=None):
@@ -480,7 +466,6 @@ def _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity, 
 
 
 LINEAR_SOLVERS = ("direct", "mixed", "cg", "matrix_free")
-
 
 
 class TerminalVelocitySolver:
