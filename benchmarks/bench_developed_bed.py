@@ -18,15 +18,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
 
 sys.path.insert(0, __import__("os").path.dirname(__file__))
-from _common import RESULTS, cholesky_unit, machine, save  # noqa: E402
-
-from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator  # noqa: E402
-from ase_fluidbed.scenes import paper_bed  # noqa: E402
+from _common import RESULTS, machine, save  # noqa: E402
+# the same interleaved chunk timing from the same state as bench_performance's
+from bench_performance import CHUNK_STEPS, DEVELOPED_STATE, developed_costs  # noqa: E402
 
 SETTINGS = {
     "recommended": dict(tol=1e-6, lub_cutoff=3.5, min_gap=1e-4, far_field_refresh=0.1,
@@ -36,7 +34,6 @@ SETTINGS = {
     "sweeps (tol 1e-6, refresh 0.05)": dict(tol=1e-6, far_field_refresh=0.05),
     "paper's model (M_inf every step)": dict(tol=1e-6),
 }
-CHUNK = 20
 DT = 0.05
 
 
@@ -59,46 +56,24 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--rounds", type=int, default=12, help="chunks per setting")
     args = ap.parse_args()
-    z = np.load(RESULTS / "state_u0.3_St10_t1000.npz")
     settings = {name: (knobs, DT) for name, knobs in SETTINGS.items()}
     for label, choice in chosen_settings().items():
         settings[label] = choice
         print(f"{label}: {choice[0]}, dt {choice[1]} (bench_performance.json)")
-    dyns = {}
-    for name, (knobs, dt) in settings.items():
-        atoms = paper_bed()
-        atoms.positions = z["positions"]
-        atoms.set_velocities(z["velocities"])
-        atoms.calc = StokesianCalculator(flow=float(z["flow"]), **knobs)
-        dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=float(z["stokes"]))
-        dyn.run(5)
-        dyns[name] = (dyn, atoms)
-    times = {name: [] for name in settings}
-    for _ in range(args.rounds):
-        for name, (dyn, _) in dyns.items():
-            unit = cholesky_unit(repeat=5)
-            t0 = time.perf_counter()
-            dyn.run(CHUNK)
-            t = (time.perf_counter() - t0) / CHUNK
-            times[name].append((t, t / unit))
     rows = {}
-    for name, (dyn, atoms) in dyns.items():
-        v = np.array(times[name])
-        s = atoms.calc.solver
-        knobs, dt = settings[name]
-        rows[name] = dict(knobs=knobs, dt=dt, seconds_per_step=float(np.median(v[:, 0])),
-                          step_per_cholesky=float(np.median(v[:, 1])),
-                          quartiles=[float(np.percentile(v[:, 1], 25)),
-                                     float(np.percentile(v[:, 1], 75))],
-                          far_field_builds=s.builds, solves=s.solves,
-                          time_units_per_wall_second=float(dt / np.median(v[:, 0])))
-        r = rows[name]
+    for name, (knobs, dt), r in zip(settings, settings.values(),
+                                    developed_costs(list(settings.values()), args.rounds)):
+        rows[name] = dict(knobs=knobs, dt=dt, seconds_per_step=r["seconds_per_step"],
+                          step_per_cholesky=r["step_per_cholesky"], quartiles=r["quartiles"],
+                          far_field_builds=r["builds"], solves=r["solves"],
+                          time_units_per_wall_second=r["time_units_per_wall_second"])
         print(f"{name:34s} {r['seconds_per_step'] * 1e3:6.2f} ms/step = "
               f"{r['step_per_cholesky']:.3f} Cholesky(798) (quartiles {r['quartiles'][0]:.2f}-"
-              f"{r['quartiles'][1]:.2f}); far field built {s.builds} times in {s.solves} solves; "
-              f"{r['time_units_per_wall_second']:.2f} a/U0 per wall second")
+              f"{r['quartiles'][1]:.2f}); far field built {r['builds']} times in {r['solves']} "
+              f"solves; {r['time_units_per_wall_second']:.2f} a/U0 per wall second")
+    z = np.load(DEVELOPED_STATE)
     save("bench_developed_bed", dict(machine=machine(), state_time=float(z["time"]),
-                                     chunk_steps=CHUNK, rounds=args.rounds, rows=rows))
+                                     chunk_steps=CHUNK_STEPS, rounds=args.rounds, rows=rows))
 
 
 if __name__ == "__main__":

@@ -34,8 +34,8 @@ them (on the N = 1000 bed of ``benchmarks/bench_matrix_free.py``, GMRES iteratio
 1e-6: 43 at ``m0 = 1``, 34 at 0.6, 38 at 0.5, 37 at 0.4 — flat around the choice).
 
 The result is the dense path's answer to within the spectral Ewald accuracy ``tol`` and
-the GMRES tolerance (``tests/test_matrix_free.py``; cost against ``N`` in
-``benchmarks/bench_scaling.py``).
+the GMRES tolerance (``tests/test_matrix_free.py``; cost against ``N`` and the dense
+path in ``benchmarks/bench_matrix_free.py``).
 """
 from __future__ import annotations
 
