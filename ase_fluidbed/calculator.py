@@ -9,6 +9,7 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from .hydro.resistance import HydroSettings, TerminalVelocitySolver
+from .presets import CALCULATOR_KNOBS, DEFAULT_PRESET, PRESETS, resolve_preset
 from .spheres import fixed_mask, periodic_lengths
 
 _GEOMETRY_CHANGES = {"positions", "numbers", "cell", "pbc", "fixed"}
@@ -47,20 +48,35 @@ class StokesianCalculator(Calculator):
 
     Parameters
     ----------
+    preset : "fast" | "paper" | "reference"
+        Named numerics (:mod:`ase_fluidbed.presets`): the far-field refresh and
+        precision, Ewald tolerance, linear solver, and the time step and integrator that
+        :class:`~ase_fluidbed.EffectiveStokesDynamics` takes by default.  ``"fast"``
+        (default): the cheapest setting whose long-time averages pass the statistical
+        accuracy test of ``benchmarks/bench_throughput.py``; ``"paper"``: the paper's model
+        solved strictly (``M^inf`` every solve, the package's defaults before presets);
+        ``"reference"``: tight, for validation.  Any knob given explicitly overrides the
+        preset's value (:attr:`preset` lists the overrides).
+    timestep : float, optional
+        Time step [a/U0] the dynamics takes when it is given none (default: the preset's).
+    integrator : "frozen" | "linear", optional
+        Time integrator the dynamics takes when it is given none (default: the preset's).
     flow : float
         Fluid flow rate ``u^inf`` along +z [U0] (superficial velocity).
     gravity : float
         Gravity force along z on each mobile sphere [6 pi mu a U0]; ``-1`` in the paper.
     tol : float
-        Ewald accuracy of the periodic far field [1/(6 pi mu a)].
+        Ewald accuracy of the periodic far field [1/(6 pi mu a)] (preset).
     xi : float or None
         Ewald splitting parameter override [1/a].
     lubrication : bool
         Pairwise lubrication ``R_lub`` (Jeffrey & Onishi 1984) on top of ``(M^inf)^-1``.
     lub_cutoff : float
-        Centre distance [a] below which pairs get lubrication.
+        Centre distance [a] below which pairs get lubrication: part of the model (4 a,
+        the paper's, in every preset; :mod:`ase_fluidbed.presets` says why).
     min_gap : float
-        Smallest gap [a] used in the two-body functions (paper appendix B cut-off).
+        Smallest gap [a] used in the two-body functions (paper appendix B cut-off;
+        1e-6 in every preset).
     overlap_tol : float
         Largest overlap [a] accepted before raising.
     planar : "auto" | bool
@@ -84,6 +100,10 @@ class StokesianCalculator(Calculator):
     cg_tol : float
         Relative residual at which the conjugate gradients ("mixed", "cg") or GMRES
         ("matrix_free") stop.
+    pair_skin : float
+        Skin [a] of the Verlet list of the lubrication pairs: a pair search only after a
+        sphere moved ``pair_skin / 2``.  The pairs are the same for any skin (only their
+        round-off differs); a time step that moves spheres farther wants a larger one.
 
     Notes
     -----
@@ -103,11 +123,12 @@ class StokesianCalculator(Calculator):
     """
 
     implemented_properties = ["forces", "terminal_velocities"]
-    default_parameters = dict(flow=0.0, gravity=-1.0, tol=1e-6, xi=None, lubrication=True,
-                              lub_cutoff=4.0, min_gap=1e-6, overlap_tol=1e-6, planar="auto",
-                              far_field="auto", table_spacing=None, far_field_refresh=0.0,
-                              linear_solver="direct", cg_tol=1e-8,
-                              far_field_precision="double")
+    default_parameters = dict(flow=0.0, gravity=-1.0, xi=None, lubrication=True,
+                              overlap_tol=1e-6, planar="auto", far_field="auto",
+                              table_spacing=None, preset=DEFAULT_PRESET,
+                              timestep=PRESETS[DEFAULT_PRESET].timestep,
+                              integrator=PRESETS[DEFAULT_PRESET].integrator,
+                              **PRESETS[DEFAULT_PRESET].calculator_knobs())
     _HYDRO_KEYS = ("tol", "xi", "lubrication", "lub_cutoff", "min_gap", "overlap_tol", "planar",
                    "far_field", "table_spacing", "far_field_precision")
 
@@ -119,8 +140,49 @@ class StokesianCalculator(Calculator):
                             f"known: {sorted(self.default_parameters)}")
         self._solution = None
         self._fixed = None
+        self._solver = None
+        kwargs = self._resolve(kwargs, kwargs.get("preset", DEFAULT_PRESET))
         Calculator.__init__(self, **kwargs)
         self._settings = self._make_settings()
+
+    @staticmethod
+    def _resolve(kwargs, preset):
+        """``kwargs`` with every preset-controlled knob filled in from ``preset``."""
+        kwargs = dict(kwargs)
+        given = {k: kwargs.pop(k) for k in (*CALCULATOR_KNOBS, "timestep", "integrator")
+                 if k in kwargs}
+        p = resolve_preset(preset, **given)
+        kwargs.update(p.calculator_knobs(), preset=p.name, timestep=p.timestep,
+                      integrator=p.integrator)
+        return kwargs
+
+    @property
+    def preset(self):
+        """The resolved :class:`~ase_fluidbed.presets.Preset` (name, knobs, overrides)."""
+        p = self.parameters
+        return resolve_preset(p["preset"], timestep=p["timestep"], integrator=p["integrator"],
+                              **{k: p[k] for k in CALCULATOR_KNOBS})
+
+    def todict(self, skip_default=False):
+        """Every parameter, the preset's name and each resolved knob included.
+
+        ``skip_default=True`` (ASE's default elsewhere) is ignored: a record that leaves
+        out the knobs equal to today's defaults could not be re-run once they change.
+        """
+        return {k: (v.todict() if hasattr(v, "todict") else v)
+                for k, v in self.parameters.items()}
+
+    def reset(self):
+        """Forget results *and* the solver's caches (far field, factor, warm start, pairs).
+
+        After a reset the next solve depends on the positions only, as a fresh
+        calculator's does (runs reset at every checkpoint, so that a resumed run is
+        bitwise the uninterrupted one).
+        """
+        Calculator.reset(self)
+        self._solution = None
+        if self._solver is not None:
+            self._solver.reset()
 
     def _make_settings(self):
         self._solver = None
@@ -136,7 +198,8 @@ class StokesianCalculator(Calculator):
                                        else list(type(self).implemented_properties))
         self._solver = TerminalVelocitySolver(settings, refresh=float(p["far_field_refresh"]),
                                               linear_solver=p["linear_solver"],
-                                              cg_tol=float(p["cg_tol"]))
+                                              cg_tol=float(p["cg_tol"]),
+                                              pair_skin=float(p["pair_skin"]))
         return settings
 
     @property
@@ -145,6 +208,12 @@ class StokesianCalculator(Calculator):
         return self._settings
 
     def set(self, **kwargs):
+        if "preset" in kwargs:  # a new preset: its knobs, except those given with it
+            kwargs = self._resolve(kwargs, kwargs["preset"])
+        elif "timestep" in kwargs or "integrator" in kwargs or set(kwargs) & set(CALCULATOR_KNOBS):
+            p = self.parameters
+            current = {k: p[k] for k in (*CALCULATOR_KNOBS, "timestep", "integrator")}
+            kwargs = self._resolve({**current, **kwargs}, p["preset"])
         changed = Calculator.set(self, **kwargs)
         if changed:
             self._settings = self._make_settings()
@@ -181,6 +250,27 @@ class StokesianCalculator(Calculator):
         self.results["terminal_velocities"] = self._solution.terminal_velocities.copy()
         if "forces" in properties:  # a dense product: only when asked for
             self.results["forces"] = self._solution.forces_at(vel)
+
+    def solver_state(self):
+        """The solver's history as arrays, for a checkpoint (see :meth:`restore_solver_state`).
+
+        Returns
+        -------
+        dict of ndarray
+            ``far_ref`` (N, 3): positions [a] the reused far field was built at;
+            ``pairs_ref`` (N, 3): positions the lubrication pair list was built at;
+            ``warm_start``: the starting vector of the last iterative solve.  Only what
+            exists.
+        """
+        return self._solver.state() if self._solver is not None else {}
+
+    def restore_solver_state(self, state):
+        """Continue from :meth:`solver_state`: the next solve at the checkpoint's positions
+        is bitwise the one the interrupted run made (``linear_solver="cg"``, whose factor
+        comes from an earlier configuration, refactorizes instead)."""
+        Calculator.reset(self)
+        self._solution = None
+        self._solver.restore(state)
 
     def get_terminal_velocities(self, atoms=None):
         """``V`` of eq. (2) [U0], shape ``(N, 3)``."""

@@ -13,11 +13,9 @@ from pathlib import Path
 import numpy as np
 
 
-_HYDRO_DEFAULTS = dict(tol=1e-6, lub_cutoff=4.0, min_gap=1e-6, far_field_refresh=0.0,
-                       linear_solver="direct", cg_tol=1e-8, far_field_precision="double")
+def _add_model_arguments(p, point=True):
+    from .presets import DEFAULT_PRESET, PRESETS
 
-
-def _add_model_arguments(p, point=True, hydro_defaults=True):
     if point:
         g = p.add_argument_group("model (paper eqs. 1-2)")
         g.add_argument("--flow", type=float, default=0.3,
@@ -26,42 +24,50 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
         g.add_argument("--stokes", type=float, default=10.0,
                        help="effective Stokes number St, the velocity relaxation time [a/U0] "
                             "(paper: 0.1 ... 100; default 10)")
-    d = _HYDRO_DEFAULTS if hydro_defaults else dict.fromkeys(_HYDRO_DEFAULTS)
-    extra = "" if hydro_defaults else " (default: the sweep's recommended setting)"
-    h = p.add_argument_group("hydrodynamics knobs (appendix A, B)" + extra)
-    h.add_argument("--tol", type=float, default=d["tol"],
+    fast, paper = PRESETS["fast"], PRESETS["paper"]
+    h = p.add_argument_group(
+        "numerics (appendix A, B): a preset, each knob overriding it (default: the preset's)")
+    h.add_argument("--preset", choices=sorted(PRESETS), default=DEFAULT_PRESET,
+                   help="named numerics (ase_fluidbed.presets): 'fast' (default) is the "
+                        "cheapest setting whose long-time averages pass the statistical test "
+                        "of benchmarks/bench_throughput.py against 'paper', the paper's model "
+                        "solved strictly (M_inf every step, dt 0.05); 'reference' is tight")
+    h.add_argument("--tol", type=float, default=None,
                    help="Ewald accuracy of the periodic far field M_inf (Beenakker 1986) "
-                        "[1/(6 pi mu a)]; default 1e-6")
-    h.add_argument("--lub-cutoff", type=float, default=d["lub_cutoff"],
+                        f"[1/(6 pi mu a)]; fast {fast.knobs['tol']:g}, paper "
+                        f"{paper.knobs['tol']:g}")
+    h.add_argument("--lub-cutoff", type=float, default=None,
                    help="centre distance [a] below which pairs get lubrication "
-                        "R_lub = R_2B - (M_2B)^-1 (Jeffrey & Onishi 1984); default 4")
-    h.add_argument("--min-gap", type=float, default=d["min_gap"],
+                        "R_lub = R_2B - (M_2B)^-1 (Jeffrey & Onishi 1984): part of the model "
+                        "(the remainder decays like r^-4), 4 in every preset")
+    h.add_argument("--min-gap", type=float, default=None,
                    help="smallest gap [a] in the two-body functions: the paper's "
-                        "appendix B cut-off length; default 1e-6")
+                        "appendix B cut-off length; 1e-6 in every preset")
     h.add_argument("--no-lubrication", action="store_true",
                    help="far field only: R = (M_inf)^-1")
-    h.add_argument("--far-field-refresh", type=float, default=d["far_field_refresh"],
+    h.add_argument("--far-field-refresh", type=float, default=None,
                    help="rebuild M_inf only after a sphere moved this far [a] (0 = every "
-                        "step, the paper's model; 0.2 in the measured recommendation, "
-                        "benchmarks/results/bench_performance.md and the README; 0.05 in "
-                        "the sweeps)")
+                        "step, the paper's model); 0 in the fast and paper presets")
     h.add_argument("--linear-solver", choices=("direct", "mixed", "cg", "matrix_free"),
-                   default=d["linear_solver"],
-                   help="R_MM solve: a Cholesky factorization every step (direct), a "
+                   default=None,
+                   help="R_MM solve: a Cholesky factorization every step (direct; paper), a "
                         "single-precision one refined by conjugate gradients to --cg-tol "
-                        "(mixed), conjugate gradients preconditioned with an earlier "
+                        "(mixed; fast), conjugate gradients preconditioned with an earlier "
                         "factorization (cg), or no dense matrix at all: spectral Ewald "
                         "products and sparse lubrication in GMRES to --cg-tol (matrix_free; "
                         "large 3D beds)")
-    h.add_argument("--cg-tol", type=float, default=d["cg_tol"],
+    h.add_argument("--cg-tol", type=float, default=None,
                    help="relative residual at which the conjugate gradients of "
                         "--linear-solver mixed or cg, or the GMRES of matrix_free, stop; "
-                        "default 1e-8")
-    h.add_argument("--far-field-precision", choices=("double", "single"),
-                   default=d["far_field_precision"],
+                        f"fast {fast.knobs['cg_tol']:g}")
+    h.add_argument("--far-field-precision", choices=("double", "single"), default=None,
                    help="arithmetic of the far-field inversion (M_inf)^-1: single is ~2x "
-                        "faster, velocity error ~3e-6 of max |V| on the paper's bed "
-                        "(benchmarks/bench_performance.py); default double")
+                        "faster, velocity error ~3e-6 of max |V| on the paper's bed; fast "
+                        "single, paper double")
+    h.add_argument("--integrator", choices=("frozen", "linear"), default=None,
+                   help="time integrator of eq. (1): V frozen over a step (first order; "
+                        "paper) or linear in time from the last two solves (second order; "
+                        "fast)")
     s = p.add_argument_group("scene")
     s.add_argument("--scene", default="paper_bed",
                    help="scene name; 'paper_bed' = 256 mobile + 10 fixed spheres, cell "
@@ -71,33 +77,47 @@ def _add_model_arguments(p, point=True, hydro_defaults=True):
 
 
 def _knobs(args):
-    return dict(tol=args.tol, lubrication=not args.no_lubrication, lub_cutoff=args.lub_cutoff,
-                min_gap=args.min_gap, far_field_refresh=args.far_field_refresh,
-                linear_solver=args.linear_solver, cg_tol=args.cg_tol,
-                far_field_precision=args.far_field_precision)
+    """The knobs given on the command line (None: the preset's)."""
+    knobs = dict(tol=args.tol, lub_cutoff=args.lub_cutoff, min_gap=args.min_gap,
+                 far_field_refresh=args.far_field_refresh, linear_solver=args.linear_solver,
+                 cg_tol=args.cg_tol, far_field_precision=args.far_field_precision)
+    knobs = {k: v for k, v in knobs.items() if v is not None}
+    if args.no_lubrication:
+        knobs["lubrication"] = False
+    return knobs
+
+
+def _resolved(args):
+    """The preset of the command line with its overrides (a Preset) and the other knobs."""
+    from .presets import CALCULATOR_KNOBS, resolve_preset
+
+    knobs = _knobs(args)
+    preset = resolve_preset(args.preset, timestep=getattr(args, "dt", None),
+                            integrator=args.integrator,
+                            **{k: knobs.pop(k) for k in CALCULATOR_KNOBS if k in knobs})
+    return preset, knobs
 
 
 def _cmd_sweep(args):
-    from .sweep import (FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN,
-                        RECOMMENDED_KNOBS, grid, run_sweep)
+    from .sweep import FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN, grid, run_sweep
 
     run = dict(QUICK_RUN if args.grid == "quick" else FULL_RUN)
-    for key in ("total_time", "dt", "sample_interval"):
+    for key in ("total_time", "sample_interval"):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)
+    preset, extra = _resolved(args)
+    run["dt"] = preset.timestep
     if args.flows or args.stokes_values:
         points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, args.seeds)
     elif args.grid == "quick":
         points = [(u, st, sd) for u, st in QUICK_POINTS for sd in args.seeds]
     else:
         points = grid(PAPER_FLOWS, PAPER_STOKES, args.seeds)
-    knobs = dict(RECOMMENDED_KNOBS)
-    knobs.update({k: v for k, v in _knobs(args).items() if v is not None})
-    if knobs.get("lubrication", True):
-        knobs.pop("lubrication", None)
+    knobs = {**preset.simulate_knobs(), **extra}
     if args.scene != "paper_bed":
         knobs["scene"] = args.scene
-    print(f"{len(points)} points x {run['total_time']:g} a/U0 -> {args.out} (knobs {knobs})")
+    print(f"{len(points)} points x {run['total_time']:g} a/U0 -> {args.out} (preset "
+          f"{preset.name}, dt {preset.timestep:g}, knobs {knobs})")
     res = run_sweep(None, None, out_dir=args.out, points=points, n_workers=args.workers,
                     scheduler=args.scheduler, retries=args.retries, force=args.force,
                     knobs=knobs, summarize_kwargs={"msd": not args.no_msd}, **run)
@@ -141,13 +161,16 @@ def _cmd_run(args):
     from .io import read_h5md, read_h5md_observables, write_extxyz
     from .runner import RunInterrupted, simulate_point
 
-    knobs = _knobs(args)
+    preset, extra = _resolved(args)
     out = Path(args.out)
+    print(f"preset {preset.name} (dt {preset.timestep:g} a/U0, {preset.integrator} integrator"
+          + (f"; overrides: {', '.join(preset.overrides)}" if preset.overrides else "") + ")")
     try:
         res = simulate_point(args.flow, args.stokes, seed=args.seed, total_time=args.time,
-                             dt=args.dt, sample_interval=args.write_every, out_dir=out,
+                             dt=preset.timestep, sample_interval=args.write_every, out_dir=out,
                              scene=args.scene, checkpoint_interval=args.checkpoint_every,
-                             resume=args.resume, progress=True, **knobs)
+                             resume=args.resume, progress=True, **preset.simulate_knobs(),
+                             **extra)
     except RunInterrupted as exc:
         print(f"\ninterrupted: trajectory flushed, checkpoint {exc.checkpoint}; "
               f"continue with the same command plus --resume", file=sys.stderr)
@@ -162,7 +185,7 @@ def _cmd_run(args):
     steps = res["steps_this_call"]
     if steps:
         print(f"\n{steps} steps in {res['seconds']:.1f} s ({1e3 * res['seconds_per_step']:.1f} ms/step): "
-              f"{steps * args.dt / res['seconds']:.3g} time units per wall second")
+              f"{steps * preset.timestep / res['seconds']:.3g} time units per wall second")
     print(f"trajectory: {res['trajectory']} (H5MD, MDAnalysis.Universe) and {xyz} "
           f"(ase gui {xyz})\nobservables: {out / 'observables.csv'}, {out / 'observables.png'}\n")
     print(f"{'t [a/U0]':>10} {'E(t) [U0^2]':>14} {'H(t) [a]':>10}")
@@ -196,8 +219,9 @@ def _cmd_velocities(args):
     from .spheres import fixed_mask
 
     atoms = get_scene(args.scene, seed=args.seed, progress=True)
-    atoms.calc = StokesianCalculator(flow=args.flow, tol=args.tol, lub_cutoff=args.lub_cutoff,
-                                     min_gap=args.min_gap, lubrication=not args.no_lubrication)
+    preset, extra = _resolved(args)
+    atoms.calc = StokesianCalculator(flow=args.flow, preset=preset.name,
+                                     **preset.calculator_knobs(), **extra)
     t0 = time.perf_counter()
     v = atoms.calc.get_terminal_velocities(atoms)
     dt = time.perf_counter() - t0
@@ -218,8 +242,8 @@ def build_parser():
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _add_model_arguments(r)
     r.add_argument("--time", type=float, default=20.0, help="simulated time [a/U0]")
-    r.add_argument("--dt", type=float, default=0.05,
-                   help="time step [a/U0]; V is frozen over a step (first order)")
+    r.add_argument("--dt", type=float, default=None,
+                   help="time step [a/U0] (default: the preset's; fast 0.5, paper 0.05)")
     r.add_argument("--write-every", type=float, default=0.5,
                    help="time between trajectory frames [a/U0]")
     r.add_argument("--checkpoint-every", type=float, default=5.0,
@@ -234,7 +258,7 @@ def build_parser():
                                    "under OUT/points/; a rerun skips finished points, a failed "
                                    "or killed worker's point is retried; OUT/summary.csv is "
                                    "the results table.")
-    _add_model_arguments(w, point=False, hydro_defaults=False)
+    _add_model_arguments(w, point=False)
     w.add_argument("--grid", choices=("quick", "full"), default="quick",
                    help="quick: 16 points on the lines of the paper's figures; full: the "
                         "paper's 8 x 9 grid")
@@ -245,7 +269,8 @@ def build_parser():
     w.add_argument("--seeds", type=int, nargs="+", default=[0], help="bed seeds")
     w.add_argument("--total-time", type=float, default=None,
                    help="run length per point [a/U0] (quick 2000, full 5000)")
-    w.add_argument("--dt", type=float, default=None, help="time step [a/U0] (0.05)")
+    w.add_argument("--dt", type=float, default=None,
+                   help="time step [a/U0] (default: the preset's)")
     w.add_argument("--sample-interval", type=float, default=None,
                    help="time between stored frames [a/U0] (1.0)")
     w.add_argument("--workers", type=int, default=2, help="local Dask workers")

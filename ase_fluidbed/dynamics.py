@@ -16,18 +16,22 @@ from ase.md.md import MolecularDynamics
 
 from .analysis.observables import kinetic_energy, mean_height
 from .collisions import advance_with_collisions, as_load_direction
+from .integrators import limited_slope, linear_drive_weights
+from .presets import INTEGRATORS
 from .spheres import fixed_mask, periodic_lengths
 
 
 class EffectiveStokesDynamics(MolecularDynamics):
     """Integrate eq. (1) of Ichiki & Hayakawa with elastic hard-sphere collisions.
 
-    Over each step ``V`` is frozen at its value at the start of the step and
-    ``St dU/dt = -U + V`` is integrated exactly:
+    With ``integrator="frozen"`` ``V`` is frozen over each step at its value at the start
+    of the step and ``St dU/dt = -U + V`` is integrated exactly:
     ``U(t) = V + (U0 - V) e^{-t/St}``, ``x(t) = x0 + V t + St (U0 - V)(1 - e^{-t/St})``
     — stable for any ``dt/St``; ``St = 0`` is the overdamped limit ``dx/dt = V``.
     The only time-discretisation error is the freezing of ``V`` (first order in
-    ``dt``; ``tests/test_dynamics.py`` measures the order).  Contacts inside the step are
+    ``dt``).  ``integrator="linear"`` extrapolates ``V`` linearly over the step from the
+    last two solves and integrates that exactly (second order; the same solves, no extra
+    one; :mod:`ase_fluidbed.integrators`); ``tests/test_dynamics.py`` measures both orders.  Contacts inside the step are
     found by time of impact and resolved as elastic momentum exchange
     (:func:`ase_fluidbed.collisions.advance_with_collisions`).
 
@@ -36,10 +40,16 @@ class EffectiveStokesDynamics(MolecularDynamics):
     atoms : ase.Atoms
         Spheres (see :mod:`ase_fluidbed.spheres`) with a calculator providing
         ``terminal_velocities`` (normally :class:`~ase_fluidbed.StokesianCalculator`).
-    timestep : float
-        Time step [a/U0] (reduced units, *not* ASE fs).
+    timestep : float, optional
+        Time step [a/U0] (reduced units, *not* ASE fs).  Default: the time step of the
+        calculator's preset (:mod:`ase_fluidbed.presets`).
     stokes : float
         Effective Stokes number ``St`` [a/U0], the velocity relaxation time; ``>= 0``.
+    integrator : "frozen" | "linear", optional
+        ``"frozen"``: ``V`` constant over a step (first order).  ``"linear"``: ``V``
+        linear over a step with the slope of the last two solves, integrated exactly
+        (second order, no extra solve; :mod:`ase_fluidbed.integrators`).  Default: the
+        calculator's preset's.
     trajectory, loginterval, append_trajectory
         As for :class:`ase.md.md.MolecularDynamics`.
     logfile : str or file, optional
@@ -64,9 +74,15 @@ class EffectiveStokesDynamics(MolecularDynamics):
         ``seconds_hydro``, ``seconds_collisions``, ``seconds_total``.
     """
 
-    def __init__(self, atoms, timestep, stokes, *, trajectory=None, logfile=None,
+    def __init__(self, atoms, timestep=None, stokes=None, *, trajectory=None, logfile=None,
                  loginterval=1, overlap_tol=1e-9, max_events=None, load_direction="gravity",
-                 **kwargs):
+                 integrator=None, **kwargs):
+        if stokes is None:
+            raise TypeError("EffectiveStokesDynamics needs stokes= (St, the velocity "
+                            "relaxation time of eq. (1) [a/U0])")
+        if atoms.calc is None:
+            raise ValueError("atoms has no calculator: attach a StokesianCalculator first")
+        timestep, integrator = self._preset_defaults(atoms.calc, timestep, integrator)
         timestep = float(timestep)
         stokes = float(stokes)
         if not (np.isfinite(timestep) and timestep > 0):
@@ -77,10 +93,12 @@ class EffectiveStokesDynamics(MolecularDynamics):
                              "paper eq. (1); use a large finite St (e.g. 1e6)")
         if not (np.isfinite(stokes) and stokes >= 0):
             raise ValueError(f"stokes (St) must be >= 0 and finite [a/U0], got {stokes!r}")
-        if atoms.calc is None:
-            raise ValueError("atoms has no calculator: attach a StokesianCalculator first")
         # Attributes before super().__init__(), which may already call into them.
         self.stokes = stokes
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+        self.integrator = integrator
+        self._history = None  # (V_n, dt_n, positions after the step) of the last step
         self.overlap_tol = float(overlap_tol)
         self.max_events = max_events
         self.load_direction = self._load(atoms, load_direction)
@@ -95,6 +113,19 @@ class EffectiveStokesDynamics(MolecularDynamics):
             logger = FluidBedLogger(self, logfile)
             self.attach(logger, loginterval)
             self._fluidbed_logger = logger
+
+    @staticmethod
+    def _preset_defaults(calc, timestep, integrator):
+        # the calculator's preset (ase_fluidbed.presets) carries the time step and the
+        # integrator; a foreign calculator has none, so they must be given
+        params = getattr(calc, "parameters", None) or {}
+        if timestep is None:
+            timestep = params.get("timestep")
+            if timestep is None:
+                raise TypeError("timestep= is needed: the calculator has no preset time step")
+        if integrator is None:
+            integrator = params.get("integrator", "frozen")
+        return timestep, integrator
 
     @staticmethod
     def _load(atoms, load_direction):
@@ -112,7 +143,10 @@ class EffectiveStokesDynamics(MolecularDynamics):
 
     def todict(self):
         d = super().todict()
-        d.update(stokes=self.stokes, overlap_tol=self.overlap_tol, time_unit="a/U0")
+        d.update(stokes=self.stokes, overlap_tol=self.overlap_tol, integrator=self.integrator,
+                 max_events=self.max_events,
+                 load_direction=None if self.load_direction is None
+                 else [float(x) for x in self.load_direction], time_unit="a/U0")
         return d
 
     def step(self):
@@ -122,11 +156,14 @@ class EffectiveStokesDynamics(MolecularDynamics):
         t1 = time.perf_counter()
         fixed = fixed_mask(atoms)
         u = atoms.get_velocities()
-        self._check_step_length(u, v, fixed)
-        res = advance_with_collisions(atoms.positions, u, v, fixed, periodic_lengths(atoms),
+        drive, correction = self._drive(v, fixed)
+        self._check_step_length(u, drive, fixed)
+        res = advance_with_collisions(atoms.positions, u, drive, fixed, periodic_lengths(atoms),
                                       self.dt, self.stokes, overlap_tol=self.overlap_tol,
                                       max_events=self.max_events,
                                       load_direction=self.load_direction)
+        if correction is not None:
+            res.velocities[~fixed] += correction[~fixed]
         t2 = time.perf_counter()
         if not (np.isfinite(res.positions).all() and np.isfinite(res.velocities).all()):
             bad = np.flatnonzero(~(np.isfinite(res.positions).all(1)
@@ -137,11 +174,69 @@ class EffectiveStokesDynamics(MolecularDynamics):
         atoms.set_positions(res.positions, apply_constraint=False)
         atoms.set_velocities(res.velocities)
         atoms.arrays["terminal_velocity"] = np.array(v)
+        self._remember(v, fixed)
         self.total_collisions += int(res.n_collisions)
         t3 = time.perf_counter()
         self.last_step = dict(collisions=int(res.n_collisions), max_overlap=float(res.max_overlap),
                               capped=bool(res.capped), seconds_hydro=t1 - t0,
                               seconds_collisions=t2 - t1, seconds_total=t3 - t0)
+
+    def _drive(self, v, fixed):
+        """The constant drive for the collision kernel and the velocity correction.
+
+        ``"frozen"``: ``V_n`` and none.  ``"linear"``: ``V_n + w A`` and ``c A`` with the
+        limited slope ``A`` of the last solves (:func:`~ase_fluidbed.integrators.limited_slope`,
+        :mod:`ase_fluidbed.integrators`).  The first step, and a step after the positions,
+        the fixed mask or the number of spheres were changed from outside, has no slope and
+        is frozen.
+        """
+        if self.integrator == "frozen":
+            return v, None
+        h = self._history
+        if h is not None and (h["v"].shape != v.shape or not np.array_equal(h["fixed"], fixed)
+                              or not np.array_equal(h["x"], self.atoms.positions)):
+            h = self._history = None
+        if h is None:
+            self._pending_slope = None
+            return v, None
+        raw = (v - h["v"]) / h["dt"]
+        self._pending_slope = raw  # the history's next slope, once the step is taken
+        slope = limited_slope(raw, h.get("slope"))
+        w, c = linear_drive_weights(self.dt, self.stokes)
+        return v + w * slope, c * slope
+
+    def _remember(self, v, fixed):
+        if self.integrator == "frozen":
+            return
+        slope = getattr(self, "_pending_slope", None)
+        self._history = dict(v=np.array(v), dt=self.dt, x=self.atoms.positions.copy(),
+                             fixed=fixed.copy())
+        if slope is not None:
+            self._history["slope"] = slope
+        self._pending_slope = None
+
+    def integrator_state(self):
+        """Arrays the ``"linear"`` integrator carries between steps (for checkpoints).
+
+        Returns
+        -------
+        dict
+            ``{}`` for ``"frozen"`` or before the first step, else ``v`` (N, 3) [U0] (the
+            last terminal velocities), ``dt`` [a/U0] (the last step), ``x`` (N, 3) [a]
+            (the positions after it), ``fixed`` (N,) and, after the second step, ``slope``
+            (N, 3) [U0^2/a] (the unlimited slope of the last step).
+        """
+        if self._history is None:
+            return {}
+        return {k: (np.float64(v) if k == "dt" else v) for k, v in self._history.items()}
+
+    def set_integrator_state(self, state):
+        """Restore what :meth:`integrator_state` returned (a resumed run continues exactly)."""
+        if not state or self.integrator == "frozen":
+            self._history = None
+            return
+        self._history = {k: (float(v) if k == "dt" else np.array(v)) for k, v in state.items()}
+        self._history["fixed"] = self._history["fixed"].astype(bool)
 
     def _hydrodynamics(self, call):
         # A non-finite solve is reported with where it happened (the calculator only knows

@@ -24,7 +24,9 @@ import numpy as np
 
 CALC_KNOBS = ("tol", "xi", "lubrication", "lub_cutoff", "min_gap", "overlap_tol", "planar",
               "far_field", "table_spacing", "far_field_refresh", "linear_solver", "cg_tol",
-              "far_field_precision", "gravity")
+              "far_field_precision", "pair_skin", "gravity")
+# settings that name a run but do not change its numbers: not compared on resume
+_LABELS = ("total_time", "version", "preset")
 
 
 class RunInterrupted(RuntimeError):
@@ -71,18 +73,28 @@ def _check_bed(atoms, gravity):
                          "sediment forever; add a distributor (fixed spheres)")
 
 
-def point_settings(flow, stokes, *, seed, total_time, dt, sample_interval, scene, knobs):
-    """The JSON-able settings that define a run (stored in every output, checked on resume)."""
+def point_settings(flow, stokes, *, seed, total_time, dt, sample_interval, scene, knobs,
+                   integrator="frozen", preset=None):
+    """The JSON-able settings that define a run (stored in every output, checked on resume).
+
+    ``knobs`` are the resolved calculator knobs (every one a preset sets, so a record
+    stays valid when a preset's values change); ``preset`` names where they came from.
+    """
     from . import __version__
 
-    return dict(flow=float(flow), stokes=float(stokes), seed=int(seed), total_time=float(total_time),
-                dt=float(dt), sample_interval=float(sample_interval), scene=str(scene),
-                knobs={k: knobs[k] for k in sorted(knobs)}, version=__version__)
+    out = dict(flow=float(flow), stokes=float(stokes), seed=int(seed), total_time=float(total_time),
+               dt=float(dt), sample_interval=float(sample_interval), scene=str(scene),
+               knobs={k: knobs[k] for k in sorted(knobs)}, version=__version__)
+    if integrator != "frozen":  # runs of the first-order scheme keep their old settings
+        out["integrator"] = str(integrator)
+    if preset is not None:
+        out["preset"] = str(preset)
+    return out
 
 
-def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=0.05, sample_interval=0.5,
+def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=None, sample_interval=0.5,
                    out_dir, scene="paper_bed", checkpoint_interval=10.0, resume=True,
-                   progress=False, atoms=None, **knobs):
+                   progress=False, atoms=None, preset="fast", integrator=None, **knobs):
     """Simulate one point and write ``out_dir/trajectory.h5md`` (H5MD) and a checkpoint.
 
     Parameters
@@ -95,8 +107,8 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=0.05, sample_in
         Scene seed.
     total_time : float
         Simulated time [a/U0].
-    dt : float
-        Time step [a/U0].
+    dt : float, optional
+        Time step [a/U0]; default: the preset's.
     sample_interval : float
         Time between trajectory frames [a/U0] (rounded to a whole number of steps).
     out_dir : path-like
@@ -111,6 +123,12 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=0.05, sample_in
         Show a progress bar.
     atoms : ase.Atoms, optional
         Starting configuration instead of the named scene.
+    preset : str
+        Numerics preset (:mod:`ase_fluidbed.presets`; default ``"fast"``); ``knobs``,
+        ``dt`` and ``integrator`` override its values.
+    integrator : "frozen" | "linear", optional
+        Time integrator (:class:`~ase_fluidbed.EffectiveStokesDynamics`); default: the
+        preset's.
     **knobs
         Calculator knobs (:class:`~ase_fluidbed.StokesianCalculator`).
 
@@ -126,9 +144,15 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=0.05, sample_in
     from .io.h5md import H5MDWriter, _inspect, _open_for_read, truncate_h5md
     from .scenes import get_scene
 
+    from .presets import CALCULATOR_KNOBS, resolve_preset
+
     unknown = set(knobs) - set(CALC_KNOBS)
     if unknown:
         raise ValueError(f"unknown knob(s) {sorted(unknown)}; known: {list(CALC_KNOBS)}")
+    resolved = resolve_preset(preset, timestep=dt, integrator=integrator,
+                              **{k: knobs.pop(k) for k in CALCULATOR_KNOBS if k in knobs})
+    knobs.update(resolved.calculator_knobs())
+    dt, integrator = resolved.timestep, resolved.integrator
     for name, value in (("total_time", total_time), ("dt", dt), ("sample_interval", sample_interval),
                         ("checkpoint_interval", checkpoint_interval)):
         if not (np.isfinite(value) and value > 0):
@@ -139,11 +163,13 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=0.05, sample_in
     ckpt_path = out / "checkpoint.npz"
     settings = point_settings(flow, stokes, seed=seed, total_time=total_time, dt=dt,
                               sample_interval=sample_interval,
-                              scene=scene if atoms is None else "custom", knobs=knobs)
+                              scene=scene if atoms is None else "custom", knobs=knobs,
+                              integrator=integrator, preset=resolved.name)
     if atoms is None:
         atoms = get_scene(scene, seed=seed, progress=progress)
-    atoms.calc = StokesianCalculator(flow=flow, **knobs)
-    dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=stokes)
+    atoms.calc = StokesianCalculator(flow=flow, preset=resolved.name, timestep=dt,
+                                     integrator=integrator, **knobs)
+    dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=stokes, integrator=integrator)
     sample_every = max(1, int(round(sample_interval / dt)))
     ckpt_every = max(sample_every, sample_every * int(round(checkpoint_interval / (sample_every * dt))))
     n_total = int(round(total_time / dt))
@@ -152,12 +178,16 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=0.05, sample_in
     mode = "w"
     if resume and ckpt_path.exists() and traj_path.exists():
         ck = read_checkpoint(ckpt_path)
-        if {k: v for k, v in ck["settings"].items() if k not in ("total_time", "version")} != \
-                {k: v for k, v in settings.items() if k not in ("total_time", "version")}:
+        if {k: v for k, v in ck["settings"].items() if k not in _LABELS} != \
+                {k: v for k, v in settings.items() if k not in _LABELS}:
             raise ValueError(f"{ckpt_path} was written with other settings "
                              f"({ck['settings']}); use another out_dir or resume=False")
         restore_checkpoint(atoms, ck)
         dyn.nsteps = ck["nsteps"]
+        dyn.set_integrator_state({k[len("integrator_"):]: v for k, v in ck["extra"].items()
+                                  if k.startswith("integrator_")})
+        atoms.calc.restore_solver_state({k[len("solver_"):]: v for k, v in ck["extra"].items()
+                                         if k.startswith("solver_")})
         resumed_from = ck["time"]
         # frames flushed after the checkpoint would be written again: drop them
         keep = ck["nsteps"] // sample_every + 1
@@ -179,6 +209,23 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=0.05, sample_in
                     knobs.get("gravity", -1.0))
     finally:
         flag.__exit__(None, None, None)
+
+
+def _checkpoint(path, atoms, dyn, settings):
+    """Write a checkpoint with what a resumed run needs to continue bitwise.
+
+    Besides positions and velocities: the integrator's history (the last terminal
+    velocities) and the solver's (where the far field and the pair list were built, the
+    warm start of the last iterative solve), see
+    :meth:`~ase_fluidbed.StokesianCalculator.solver_state`.
+    """
+    from .io.checkpoint import write_checkpoint
+
+    extra = {f"integrator_{k}": v for k, v in dyn.integrator_state().items()}
+    if hasattr(atoms.calc, "solver_state"):
+        extra.update({f"solver_{k}": v for k, v in atoms.calc.solver_state().items()})
+    write_checkpoint(path, atoms, nsteps=dyn.nsteps, time=dyn.get_time(), settings=settings,
+                     extra=extra)
 
 
 def _run(atoms, dyn, flag, mode, traj_path, ckpt_path, settings, sample_every, ckpt_every,
@@ -203,8 +250,7 @@ def _run(atoms, dyn, flag, mode, traj_path, ckpt_path, settings, sample_every, c
     try:
         if mode == "w":
             writer.write(time=dyn.get_time(), step=dyn.nsteps)
-            write_checkpoint(ckpt_path, atoms, nsteps=dyn.nsteps, time=dyn.get_time(),
-                             settings=settings)
+            _checkpoint(ckpt_path, atoms, dyn, settings)
         while dyn.nsteps < n_total:
             try:
                 dyn.run(1)
@@ -222,15 +268,13 @@ def _run(atoms, dyn, flag, mode, traj_path, ckpt_path, settings, sample_every, c
                 writer.write(time=dyn.get_time(), step=dyn.nsteps)
             if dyn.nsteps % ckpt_every == 0 or dyn.nsteps == n_total:
                 writer.flush()
-                write_checkpoint(ckpt_path, atoms, nsteps=dyn.nsteps, time=dyn.get_time(),
-                                 settings=settings)
+                _checkpoint(ckpt_path, atoms, dyn, settings)
             if flag.signum is not None:
                 # only resume points on a sampled step keep frames and checkpoint aligned
                 if dyn.nsteps % sample_every:
                     continue
                 writer.flush()
-                write_checkpoint(ckpt_path, atoms, nsteps=dyn.nsteps, time=dyn.get_time(),
-                                 settings=settings)
+                _checkpoint(ckpt_path, atoms, dyn, settings)
                 raise RunInterrupted(flag.signum, ckpt_path)
     finally:
         writer.close()

@@ -177,7 +177,8 @@ def settle(atoms, *, stokes=0.1, timestep=0.05, max_time=200.0, energy_tol=1e-8,
     """Let ``atoms`` settle at zero flow with the full dynamics (paper Sec. II).
 
     Runs :class:`~ase_fluidbed.EffectiveStokesDynamics` with a
-    :class:`~ase_fluidbed.StokesianCalculator` at ``flow = 0`` until the kinetic energy
+    :class:`~ase_fluidbed.StokesianCalculator` at ``flow = 0`` (the ``"paper"`` preset
+    unless ``calc_kwargs`` name another: the cached and shipped beds were built so) until the kinetic energy
     per mobile sphere ``E`` stays below ``energy_tol`` [U0^2] over ``1 / timestep``
     consecutive steps (one time unit) or ``max_time`` [a/U0] has passed.  Velocities are
     zeroed at the end.  Returns the simulated time.
@@ -187,7 +188,7 @@ def settle(atoms, *, stokes=0.1, timestep=0.05, max_time=200.0, energy_tol=1e-8,
     from .dynamics import EffectiveStokesDynamics
     from .spheres import fixed_mask
 
-    atoms.calc = StokesianCalculator(flow=0.0, **calc_kwargs)
+    atoms.calc = StokesianCalculator(flow=0.0, **{"preset": "paper", **calc_kwargs})
     dyn = EffectiveStokesDynamics(atoms, timestep=timestep, stokes=stokes)
     mobile = ~fixed_mask(atoms)
     n_steps = int(math.ceil(max_time / timestep))

@@ -68,12 +68,21 @@ QUICK_POINTS = tuple(sorted({
 }))
 #: Run settings [a/U0] of the quick grid (16 points; ~3 hours on the 2-core reference machine,
 #: whose two cores are hyperthreads: a point takes 6-20 min per worker) and the full grid.
-QUICK_RUN = dict(total_time=2000.0, dt=0.05, sample_interval=1.0)
-FULL_RUN = dict(total_time=5000.0, dt=0.05, sample_interval=1.0)
-#: The recommended setting of ``benchmarks/bench_performance.py``: the far field rebuilt
-#: after some sphere moved 0.05 a (velocity error <= 0.5 %, observables within 1 % of the
-#: reference), which halves the cost of a step of the paper's bed.
-RECOMMENDED_KNOBS = dict(tol=1e-6, far_field_refresh=0.05)
+#: The time step ``dt`` comes from the preset (:func:`sweep_knobs`).
+QUICK_RUN = dict(total_time=2000.0, sample_interval=1.0)
+FULL_RUN = dict(total_time=5000.0, sample_interval=1.0)
+#: The preset sweeps run with (:mod:`ase_fluidbed.presets`).
+SWEEP_PRESET = "fast"
+
+
+def sweep_knobs(preset=SWEEP_PRESET, **overrides):
+    """``(knobs, dt)`` of a sweep at ``preset``: the ``knobs`` of :func:`run_sweep` (the
+    preset's name, integrator and every calculator knob, recorded in each summary) and
+    its time step [a/U0]; ``overrides`` as for :func:`~ase_fluidbed.presets.resolve_preset`."""
+    from .presets import resolve_preset
+
+    p = resolve_preset(preset, **overrides)
+    return p.simulate_knobs(), p.timestep
 
 
 def point_id(flow, stokes, seed):
@@ -580,9 +589,10 @@ def _parser():
 def main(argv=None):
     """Command-line entry point (``python -m ase_fluidbed.sweep --help``)."""
     a = _parser().parse_args(argv)
+    knobs, dt = (None, a.dt) if a.synthetic else sweep_knobs(timestep=a.dt)
     res = run_sweep(a.flows, a.stokes, a.seeds, out_dir=a.out,
-                    simulate=synthetic_simulate_point if a.synthetic else None,
-                    total_time=a.total_time, dt=a.dt, sample_interval=a.sample_interval,
+                    simulate=synthetic_simulate_point if a.synthetic else None, knobs=knobs,
+                    total_time=a.total_time, dt=dt, sample_interval=a.sample_interval,
                     n_workers=a.workers, scheduler=a.scheduler, retries=a.retries,
                     force=a.force, summarize_kwargs={"msd": not a.no_msd})
     print(f"{res.computed} computed, {res.skipped} skipped, {res.failed} failed -> "

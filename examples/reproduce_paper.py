@@ -17,10 +17,9 @@ import argparse
 import sys
 
 from ase_fluidbed.report import write_report
+from ase_fluidbed.presets import PRESETS
 from ase_fluidbed.sweep import (FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN,
-                                RECOMMENDED_KNOBS, run_sweep)
-
-KNOBS = RECOMMENDED_KNOBS
+                                SWEEP_PRESET, run_sweep, sweep_knobs)
 
 
 def main(argv=None):
@@ -31,9 +30,8 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--total-time", type=float, default=None, help="override the run length [a/U0]")
     ap.add_argument("--out", default=None, help="results folder")
-    ap.add_argument("--far-field-refresh", type=float, default=KNOBS["far_field_refresh"],
-                    help="rebuild M_inf after a sphere moved this far [a] (0: every step, "
-                         "the paper's model)")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default=SWEEP_PRESET,
+                    help="numerics preset (ase_fluidbed.presets; default fast)")
     args = ap.parse_args(argv)
     run = dict(QUICK_RUN if args.quick else FULL_RUN)
     if args.total_time:
@@ -43,7 +41,7 @@ def main(argv=None):
         points = [(u, st, seed) for (u, st) in QUICK_POINTS for seed in args.seeds]
     else:
         points = [(u, st, seed) for u in PAPER_FLOWS for st in PAPER_STOKES for seed in args.seeds]
-    knobs = dict(KNOBS, far_field_refresh=args.far_field_refresh)
+    knobs, run["dt"] = sweep_knobs(args.preset)
     print(f"{len(points)} points, {run['total_time']:g} a/U0 each, knobs {knobs} -> {out}")
     res = run_sweep(None, None, out_dir=out, points=points, n_workers=args.workers,
                     scheduler=args.scheduler, knobs=knobs, **run)

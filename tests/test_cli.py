@@ -20,17 +20,24 @@ def test_every_subcommand_has_help(capsys):
 
 def test_sweep_analyse_report_chain(tmp_path, capsys):
     out = tmp_path / "sw"
-    rc = main(["sweep", "--flows", "0.3", "--stokes-values", "10", "--total-time", "2",
-               "--sample-interval", "0.25", "--scheduler", "sync", "--no-msd",
+    from ase_fluidbed.presets import PRESETS
+
+    rc = main(["sweep", "--flows", "0.3", "--stokes-values", "10", "--total-time", "5",
+               "--sample-interval", "0.5", "--scheduler", "sync", "--no-msd",
                "--out", str(out)])
     assert rc == 0
     point = out / "points" / "u0.3_St10_seed0"
     run = json.loads((point / "run.json").read_text())
-    assert run["settings"]["knobs"]["far_field_refresh"] == 0.05  # the recommended setting
+    # the sweep runs the fast preset, every resolved knob recorded
+    assert run["settings"]["preset"] == "fast"
+    assert run["settings"]["knobs"] == {k: PRESETS["fast"].knobs[k]
+                                        for k in sorted(run["settings"]["knobs"])}
+    assert run["settings"]["dt"] == PRESETS["fast"].timestep
+    assert run["settings"]["integrator"] == PRESETS["fast"].integrator
     assert "1 computed" in capsys.readouterr().out
     # a rerun skips the finished point
-    assert main(["sweep", "--flows", "0.3", "--stokes-values", "10", "--total-time", "2",
-                 "--sample-interval", "0.25", "--scheduler", "sync", "--no-msd",
+    assert main(["sweep", "--flows", "0.3", "--stokes-values", "10", "--total-time", "5",
+                 "--sample-interval", "0.5", "--scheduler", "sync", "--no-msd",
                  "--out", str(out)]) == 0
     assert "1 skipped" in capsys.readouterr().out
     assert main(["analyse", str(point / "trajectory.h5md"), "--flow", "0.3", "--stokes", "10",

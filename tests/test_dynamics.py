@@ -120,18 +120,42 @@ def test_fluidized_small_bed_runs_and_stays_planar():
     assert abs(float(lines[-1].split()[0]) - 4.0) < 1e-9  # reduced time, not fs
 
 
-def _trajectory_end(dt, t_end=2.0):
+def _trajectory_end(dt, integrator, t_end=2.0, stokes=1.0):
     atoms = make_spheres([[0.0, 0, 0], [1.6, 0, 3.0], [-2.2, 0, 4.5]], cell=None,
                          fixed=[True, False, False], velocities=np.zeros((3, 3)))
-    atoms.calc = StokesianCalculator(flow=0.0)
-    dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=1.0)
+    atoms.calc = StokesianCalculator(flow=0.0, preset="reference")
+    dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=stokes, integrator=integrator)
     dyn.run(int(round(t_end / dt)))
     return atoms.positions[1:].copy()
 
 
-def test_time_step_convergence_is_first_order():
+def _orders(integrator, stokes=1.0):
+    ref = _trajectory_end(1 / 320, integrator, stokes=stokes)
+    errs = [np.abs(_trajectory_end(dt, integrator, stokes=stokes) - ref).max()
+            for dt in (0.2, 0.1, 0.05)]
+    return errs, np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+
+
+def test_time_step_convergence_is_first_order_with_frozen_v():
     # V is frozen over a step: the scheme is first order in dt (exact for constant V).
-    ref = _trajectory_end(1 / 320)
-    errs = [np.abs(_trajectory_end(dt) - ref).max() for dt in (0.2, 0.1, 0.05)]
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    errs, orders = _orders("frozen")
     assert np.all(orders > 0.8) and np.all(orders < 1.3), (errs, orders)
+
+
+@pytest.mark.parametrize("stokes", [1.0, 10.0])
+def test_time_step_convergence_is_second_order_with_linear_v(stokes):
+    # V linear over a step from the last two solves, integrated exactly: second order
+    # (a first-order error, e.g. a wrong weight w or c, shows as orders near 1)
+    errs, orders = _orders("linear", stokes)
+    assert np.all(orders > 1.6) and np.all(orders < 2.4), (errs, orders)
+    frozen, _ = _orders("frozen", stokes)
+    assert errs[0] < 0.5 * frozen[0], (errs, frozen)
+
+
+def test_linear_v_in_the_overdamped_limit_beats_frozen_v():
+    # St = 0 (dx/dt = V(x), w = c = dt/2): the limiter clips the slope where V turns, so
+    # the measured order is irregular (0.9, 2.3 here), but the error is several times the
+    # frozen scheme's smaller at every dt
+    errs, _ = _orders("linear", 0.0)
+    frozen, _ = _orders("frozen", 0.0)
+    assert np.all(np.array(errs) < 0.25 * np.array(frozen)), (errs, frozen)

@@ -247,6 +247,22 @@ class VerletPairs:
         """Forget the candidate list (the next call rebuilds it)."""
         self._ref = self._key = None
 
+    @property
+    def reference(self):
+        """Positions [a], shape (N, 3), the candidate list was built at (None before)."""
+        return self._ref
+
+    def rebuild_at(self, positions, cell):
+        """Build the candidate list at ``positions`` (as a call there would)."""
+        pos = np.ascontiguousarray(positions, dtype=float)
+        ii, jj, rv = pairs_within(pos, cell, self.cutoff + self.skin,
+                                  self_images=self.self_images)
+        # the image shift of each candidate: r_vec = x_i - x_j + shift
+        self._cand = (ii, jj, rv - (pos[ii] - pos[jj]))
+        self._ref = pos.copy()
+        self._key = (None if cell is None else tuple(np.asarray(cell, float)), pos.shape)
+        self.builds += 1
+
     def __call__(self, positions, cell):
         """``(i, j, r_vec)`` as :func:`pairs_within` returns for ``cutoff``."""
         pos = np.ascontiguousarray(positions, dtype=float)
@@ -255,13 +271,7 @@ class VerletPairs:
         # spheres closing by less than the skin stay inside the candidate range
         if (self._ref is None or key != self._key
                 or max_displacement(pos, self._ref) > 0.5 * self.skin):
-            ii, jj, rv = pairs_within(pos, cell, self.cutoff + self.skin,
-                                      self_images=self.self_images)
-            # the image shift of each candidate: r_vec = x_i - x_j + shift
-            self._cand = (ii, jj, rv - (pos[ii] - pos[jj]))
-            self._ref = pos.copy()
-            self._key = key
-            self.builds += 1
+            self.rebuild_at(pos, cell)
         ii, jj, shift = self._cand
         return _filter_candidates(pos, ii, jj, shift, self.cutoff * self.cutoff)
 

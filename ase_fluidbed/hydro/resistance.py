@@ -572,8 +572,32 @@ class TerminalVelocitySolver:
         """Forget the cached far field and factorization."""
         self._ref = self._key = self._far_inverse = None
         self._factor = self._factor_key = self._last_x = None
+        self._x0 = None  # the warm start of the last iterative solve
+        self._pending = {}  # state to rebuild at the next solve (restore)
         self._operator = self._operator_key = None  # the matrix-free spectral Ewald product
         self.lubrication_pairs.reset()
+
+    def state(self):
+        """What the next solves depend on besides the positions, as arrays.
+
+        ``far_ref``: positions [a] the reused far field was built at (``refresh > 0``);
+        ``pairs_ref``: positions the Verlet list was built at; ``warm_start``: the start of
+        the last iterative solve.  :meth:`restore` rebuilds from these, so that a solve at
+        the positions of the last solve repeats it bitwise.
+        """
+        out = {}
+        if self.refresh > 0 and self._ref is not None:
+            out["far_ref"] = self._ref.copy()
+        if self.lubrication_pairs.reference is not None:
+            out["pairs_ref"] = self.lubrication_pairs.reference.copy()
+        if self._x0 is not None:
+            out["warm_start"] = self._x0.copy()
+        return out
+
+    def restore(self, state):
+        """Forget everything, then rebuild what :meth:`state` recorded at the next solve."""
+        self.reset()
+        self._pending = {k: np.asarray(v) for k, v in (state or {}).items()}
 
     def solve(self, positions, cell, fixed, *, flow=0.0, gravity=-1.0, fixed_velocity=None,
               check=True):
@@ -603,6 +627,8 @@ class TerminalVelocitySolver:
                 check_overlaps(positions, cell, self.settings.overlap_tol)
         comps = _components(positions, self.settings.planar)
         key = (None if cell is None else tuple(cell), comps, positions.shape[0])
+        if self._pending:
+            self._apply_pending(positions, cell, comps, key)
         stale = (self._far_inverse is None or key != self._key or self.refresh == 0.0
                  or max_displacement(positions, self._ref) > self.refresh)
         if stale:
@@ -625,13 +651,18 @@ class TerminalVelocitySolver:
         if self._factor_key != mask_key:  # another problem: nothing carries over
             self._factor_key = mask_key
             self._factor = self._last_x = None
+            warm = self._pending.pop("warm_start", None)
+            if warm is not None and warm.shape == system.rhs.shape:
+                self._last_x = warm.astype(float)
         if self.linear_solver == "mixed":
             self._factorize(system, "single")
         elif self._factor is None:
             self._factorize(system, self.cg_preconditioner)
+        self._x0 = None
         if self._factor.dtype == np.float64 and self._last_x is None:
             x = cholesky_solve(self._factor, system.rhs)  # a fresh double factor is exact
         else:
+            self._x0 = self._last_x
             x, its, ok = preconditioned_cg(system.r_mm, system.rhs, self._factor,
                                            x0=self._last_x, rtol=self.cg_tol,
                                            maxiter=self.cg_maxiter)
@@ -642,6 +673,19 @@ class TerminalVelocitySolver:
                 self._factor = None  # refactorize at the next call ("mixed" always does)
         self._last_x = x
         return system.solution(x)
+
+    def _apply_pending(self, positions, cell, comps, key):
+        # the far field and the pair list as they were built before the checkpoint
+        far_ref = self._pending.pop("far_ref", None)
+        if far_ref is not None and far_ref.shape == positions.shape:
+            self._far_inverse = far_field_resistance(far_ref.astype(float), cell,
+                                                     self.settings, comps)
+            self._ref = far_ref.astype(float)
+            self._key = key
+            self.builds += 1
+        pairs_ref = self._pending.pop("pairs_ref", None)
+        if pairs_ref is not None and pairs_ref.shape == positions.shape:
+            self.lubrication_pairs.rebuild_at(pairs_ref.astype(float), cell)
 
     def _solve_matrix_free(self, positions, cell, fixed, *, flow, gravity, fixed_velocity,
                            check):

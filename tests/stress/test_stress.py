@@ -118,8 +118,10 @@ def test_nan_from_hydrodynamics_names_step_and_spheres(tmp_path, monkeypatch):
 
     monkeypatch.setattr(resistance, "cholesky_solve", bad_solve)
     with pytest.raises(FloatingPointError) as err:
+        # the direct solver: the poisoned cholesky_solve gives the velocities themselves
         simulate_point(0.6, 1.0, total_time=1.0, dt=0.1, sample_interval=0.1,
-                       checkpoint_interval=0.5, out_dir=tmp_path, atoms=small_bed())
+                       checkpoint_interval=0.5, out_dir=tmp_path, atoms=small_bed(),
+                       preset="paper")
     msg = str(err.value)
     ck = read_checkpoint(tmp_path / "nan_checkpoint.npz")
     assert np.isfinite(ck["positions"]).all()

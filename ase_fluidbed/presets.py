@@ -1,0 +1,159 @@
+"""Presets: named settings of the numerics, one source of truth for every entry point.
+
+A preset fixes how the model is *solved* — the far-field refresh and precision, the
+Ewald tolerance, the linear solver, the time step and the time integrator — never what
+the model *is*: the lubrication range (``lub_cutoff`` 4 a) and the two-body cut-off
+(``min_gap``) are the paper's in every preset.  The lubrication range is part of the
+model rather than a numerical knob: the two-body remainder ``R_2B - (M^inf_2B)^-1``
+decays only like ``r^-4``, so terminal velocities keep moving as the range grows (by
+~10 % of max |V| from 4 a to 6 a in a developed bed); 4 a is the paper author's choice
+(his libstokes default).  ``benchmarks/bench_throughput.py`` measures what the range
+does to the observables.
+
+``"paper"``
+    The paper's model solved strictly: ``M^inf`` rebuilt at every solve, Ewald
+    tolerance 1e-6, a double-precision Cholesky factorization at every solve, time step
+    0.05 a/U0 with ``V`` frozen over the step (first order).  Bitwise the trajectories
+    of the package's defaults before presets existed.
+``"fast"`` (the default)
+    The cheapest setting whose long-time averages pass the statistical accuracy test
+    of ``benchmarks/bench_throughput.py`` (Ē, H̄, V_H, C4/C2², D_x at three points of
+    the paper's grid, several seeds, against ``"paper"``).
+``"reference"``
+    A tight setting for validation: Ewald tolerance 1e-8, ``M^inf`` every solve,
+    time step 0.01 a/U0 with the second-order integrator.
+
+Every entry point reads this registry: :class:`~ase_fluidbed.StokesianCalculator`
+(``preset=``), :class:`~ase_fluidbed.EffectiveStokesDynamics` (its default time step and
+integrator come from the calculator's preset), ``ase-fluidbed run/sweep --preset``,
+the sweeps, the examples and the benchmarks.  The functional API
+(:func:`ase_fluidbed.hydro.terminal_velocities`, ``HydroSettings``) keeps its own
+tight defaults and knows nothing of presets.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+
+#: Calculator knobs a preset sets (all of the calculator's numerical knobs).
+CALCULATOR_KNOBS = ("tol", "lub_cutoff", "min_gap", "far_field_refresh", "far_field_precision",
+                    "linear_solver", "cg_tol", "pair_skin")
+#: Knobs that define the model, not its numerics: equal in every preset.
+MODEL_KNOBS = ("lub_cutoff", "min_gap")
+#: Time integrators of :class:`~ase_fluidbed.EffectiveStokesDynamics`.
+INTEGRATORS = ("frozen", "linear")
+DEFAULT_PRESET = "fast"
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A resolved preset: calculator knobs, time step [a/U0] and integrator.
+
+    Attributes
+    ----------
+    name : str
+        Registry name (``"custom"`` never appears: overrides keep the base's name and
+        are listed in ``overrides``).
+    knobs : Mapping
+        Every knob of :data:`CALCULATOR_KNOBS`.
+    timestep : float
+        Time step [a/U0].
+    integrator : str
+        ``"frozen"`` (V constant over a step, first order) or ``"linear"`` (V linear
+        in time over a step, second order; :mod:`ase_fluidbed.dynamics`).
+    overrides : tuple of str
+        Names of the entries that differ from the registry's preset.
+    """
+
+    name: str
+    knobs: MappingProxyType
+    timestep: float
+    integrator: str
+    overrides: tuple = field(default=())
+
+    def calculator_knobs(self):
+        """The calculator knobs as a plain dict (a copy)."""
+        return dict(self.knobs)
+
+    def simulate_knobs(self):
+        """Keyword arguments of :func:`~ase_fluidbed.runner.simulate_point` (and sweeps)
+        that reproduce this preset: its name, integrator and every calculator knob (the
+        time step is the separate ``dt``)."""
+        return dict(preset=self.name, integrator=self.integrator, **self.calculator_knobs())
+
+    def todict(self):
+        """JSON-able record: name, every resolved knob, time step, integrator, overrides."""
+        return dict(preset=self.name, **self.calculator_knobs(), timestep=self.timestep,
+                    integrator=self.integrator, overrides=list(self.overrides))
+
+
+def _preset(name, timestep, integrator, **knobs):
+    missing = set(CALCULATOR_KNOBS) - set(knobs)
+    assert not missing, missing
+    return Preset(name, MappingProxyType(dict(knobs)), float(timestep), integrator)
+
+
+_PAPER_MODEL = dict(lub_cutoff=4.0, min_gap=1e-6)
+
+PRESETS = MappingProxyType({
+    "paper": _preset("paper", 0.05, "frozen", tol=1e-6, far_field_refresh=0.0,
+                     far_field_precision="double", linear_solver="direct", cg_tol=1e-8,
+                     pair_skin=0.5, **_PAPER_MODEL),
+    "fast": _preset("fast", 0.5, "linear", tol=1e-5, far_field_refresh=0.0,
+                    far_field_precision="single", linear_solver="mixed", cg_tol=1e-6,
+                    pair_skin=0.5, **_PAPER_MODEL),
+    "reference": _preset("reference", 0.01, "linear", tol=1e-8, far_field_refresh=0.0,
+                         far_field_precision="double", linear_solver="direct", cg_tol=1e-10,
+                         pair_skin=0.5, **_PAPER_MODEL),
+})
+
+
+def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **overrides):
+    """The registry's preset ``name`` with ``overrides`` applied.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`PRESETS`.
+    timestep : float, optional
+        Time step [a/U0] instead of the preset's.
+    integrator : str, optional
+        One of :data:`INTEGRATORS` instead of the preset's.
+    **overrides
+        Calculator knobs of :data:`CALCULATOR_KNOBS`; ``None`` keeps the preset's value.
+
+    Returns
+    -------
+    Preset
+
+    Raises
+    ------
+    ValueError
+        Unknown preset, knob or integrator, or a non-positive time step.
+    """
+    if isinstance(name, Preset):
+        base = PRESETS.get(name.name, name)
+        name = name.name
+    elif name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; known: {sorted(PRESETS)}")
+    else:
+        base = PRESETS[name]
+    unknown = set(overrides) - set(CALCULATOR_KNOBS)
+    if unknown:
+        raise ValueError(f"unknown preset knob(s) {sorted(unknown)}; known: {CALCULATOR_KNOBS}")
+    knobs = dict(base.knobs)
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if given.get("linear_solver") == "matrix_free":
+        # no far-field matrix exists there: the preset's far-field knobs cannot apply
+        knobs.update(far_field_refresh=0.0, far_field_precision="double")
+    knobs.update(given)
+    ts = base.timestep if timestep is None else float(timestep)
+    if not ts > 0 or ts != ts or ts == float("inf"):
+        raise ValueError(f"dt must be a positive time [a/U0] (the time step), got {timestep!r}")
+    integ = base.integrator if integrator is None else str(integrator)
+    if integ not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    diff = tuple(sorted(k for k in knobs if knobs[k] != base.knobs[k]))
+    diff += ("timestep",) * (ts != base.timestep) + ("integrator",) * (integ != base.integrator)
+    return replace(base, knobs=MappingProxyType(knobs), timestep=ts, integrator=integ,
+                   overrides=diff)

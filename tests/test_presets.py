@@ -1,0 +1,129 @@
+"""The preset registry (ase_fluidbed.presets) and every entry point that reads it."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
+from ase_fluidbed.presets import (CALCULATOR_KNOBS, DEFAULT_PRESET, MODEL_KNOBS, PRESETS,
+                                  resolve_preset)
+from ase_fluidbed.scenes import bed
+
+DATA = Path(__file__).parent / "data"
+
+
+def small_bed():
+    return bed(24, 4, (12.0, 2.0, 40.0), planar=True, seed=0)
+
+
+def test_registry_sets_every_knob_and_keeps_the_model():
+    assert DEFAULT_PRESET == "fast" and set(PRESETS) == {"fast", "paper", "reference"}
+    for p in PRESETS.values():
+        assert set(p.knobs) == set(CALCULATOR_KNOBS)
+        # presets approximate numerics only: the lubrication range and min_gap are the paper's
+        for k in MODEL_KNOBS:
+            assert p.knobs[k] == PRESETS["paper"].knobs[k]
+    paper = PRESETS["paper"]
+    assert paper.knobs["lub_cutoff"] == 4.0 and paper.knobs["far_field_refresh"] == 0.0
+    assert paper.knobs["tol"] == 1e-6 and paper.knobs["linear_solver"] == "direct"
+    assert paper.timestep == 0.05 and paper.integrator == "frozen"
+
+
+def test_resolve_overrides_and_refuses_bad_input():
+    p = resolve_preset("paper", tol=1e-7, timestep=0.1)
+    assert p.name == "paper" and p.knobs["tol"] == 1e-7 and p.timestep == 0.1
+    assert p.overrides == ("tol", "timestep")
+    assert resolve_preset("paper", tol=None).overrides == ()
+    with pytest.raises(ValueError, match="unknown preset 'quick'"):
+        resolve_preset("quick")
+    with pytest.raises(ValueError, match="unknown preset knob"):
+        resolve_preset("fast", lub_cut=3)
+    with pytest.raises(ValueError, match="dt must be a positive time"):
+        resolve_preset("fast", timestep=0.0)
+    with pytest.raises(ValueError, match="integrator"):
+        resolve_preset("fast", integrator="rk4")
+    # the matrix-free solver forms no far-field matrix: the preset's far-field knobs yield
+    mf = resolve_preset("fast", linear_solver="matrix_free")
+    assert mf.knobs["far_field_precision"] == "double" and mf.knobs["far_field_refresh"] == 0
+
+
+def test_calculator_defaults_to_fast_and_records_every_resolved_knob():
+    calc = StokesianCalculator(flow=0.3)
+    d = calc.todict()
+    assert d["preset"] == "fast"
+    for k in CALCULATOR_KNOBS:
+        assert d[k] == PRESETS["fast"].knobs[k]
+    assert d["timestep"] == PRESETS["fast"].timestep
+    assert d["integrator"] == PRESETS["fast"].integrator
+    json.dumps(d)  # a record must be JSON-able
+    calc = StokesianCalculator(preset="paper", cg_tol=1e-9)
+    assert calc.preset.overrides == ("cg_tol",) and calc.parameters.linear_solver == "direct"
+    calc.set(preset="fast")  # a new preset brings its knobs (and drops the old overrides)
+    assert calc.parameters.linear_solver == "mixed" and calc.preset.overrides == ()
+    calc.set(tol=1e-7)
+    assert calc.settings.tol == 1e-7 and calc.preset.overrides == ("tol",)
+
+
+def test_dynamics_takes_time_step_and_integrator_from_the_preset():
+    atoms = small_bed()
+    atoms.calc = StokesianCalculator(preset="paper")
+    dyn = EffectiveStokesDynamics(atoms, stokes=1.0)
+    assert dyn.dt == 0.05 and dyn.integrator == "frozen"
+    atoms.calc = StokesianCalculator()
+    dyn = EffectiveStokesDynamics(atoms, stokes=1.0)
+    assert dyn.dt == PRESETS["fast"].timestep and dyn.integrator == "linear"
+    dyn = EffectiveStokesDynamics(atoms, timestep=0.1, stokes=1.0, integrator="frozen")
+    assert dyn.dt == 0.1 and dyn.integrator == "frozen"
+    assert dyn.todict()["integrator"] == "frozen"
+    with pytest.raises(TypeError, match="stokes"):
+        EffectiveStokesDynamics(atoms, 0.1)
+
+
+def test_paper_preset_is_bitwise_the_old_default():
+    # tests/data/paper_default_small_bed_60_steps.npz was written by the package before
+    # presets existed (StokesianCalculator(flow=0.6) with EffectiveStokesDynamics(dt=0.05,
+    # St=1), 60 steps from this bed): the paper preset must reproduce it bit for bit
+    ref = np.load(DATA / "paper_default_small_bed_60_steps.npz")
+    atoms = small_bed()
+    atoms.calc = StokesianCalculator(flow=0.6, preset="paper")
+    EffectiveStokesDynamics(atoms, stokes=1.0).run(60)
+    assert np.array_equal(atoms.positions, ref["positions"])
+    assert np.array_equal(atoms.get_velocities(), ref["velocities"])
+
+
+@pytest.mark.parametrize("preset", ["fast", "paper"])
+def test_runner_records_the_preset_and_resumes_bitwise(tmp_path, preset):
+    from ase_fluidbed.io import read_checkpoint
+    from ase_fluidbed.runner import simulate_point
+
+    kw = dict(total_time=6.0, sample_interval=0.5, checkpoint_interval=1.0, preset=preset,
+              atoms=small_bed())
+    full = simulate_point(0.6, 1.0, out_dir=tmp_path / "full", **kw)
+    kw["atoms"] = small_bed()
+    simulate_point(0.6, 1.0, out_dir=tmp_path / "part", **dict(kw, total_time=3.0))
+    kw["atoms"] = small_bed()
+    simulate_point(0.6, 1.0, out_dir=tmp_path / "part", resume=True, **kw)
+    a = read_checkpoint(tmp_path / "full" / "checkpoint.npz")
+    b = read_checkpoint(tmp_path / "part" / "checkpoint.npz")
+    assert np.array_equal(a["positions"], b["positions"])
+    assert np.array_equal(a["velocities"], b["velocities"])
+    s = full["settings"]
+    assert s["preset"] == preset and s["dt"] == PRESETS[preset].timestep
+    assert s["knobs"] == {k: PRESETS[preset].knobs[k] for k in sorted(PRESETS[preset].knobs)}
+    assert s.get("integrator", "frozen") == PRESETS[preset].integrator
+    run = json.loads((tmp_path / "full" / "run.json").read_text())
+    assert run["settings"] == s
+
+
+def test_reset_drops_the_solver_caches():
+    atoms = small_bed()
+    atoms.calc = StokesianCalculator(flow=0.6, far_field_refresh=0.5)
+    atoms.calc.get_terminal_velocities(atoms)
+    solver = atoms.calc.solver
+    assert solver.state()  # a far field and a pair list exist
+    atoms.calc.reset()
+    assert solver.state() == {} and atoms.calc.solution is None
+    builds = solver.builds
+    atoms.calc.get_terminal_velocities(atoms)
+    assert solver.builds == builds + 1
