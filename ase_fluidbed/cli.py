@@ -232,6 +232,52 @@ def _cmd_velocities(args):
     return 0
 
 
+def view_command(run_dir, frames=None):
+    """The ``ase gui`` command line that shows a run (argv list).
+
+    Picks ``trajectory.h5md`` (read through the package's ASE I/O plugin) or else
+    ``trajectory.extxyz`` in ``run_dir`` (or takes a trajectory file itself); a planar
+    bed (all spheres at one y) is turned to show its x-z plane (``-R -90x``: ASE looks
+    down z by default, which shows the planar bed edge-on).
+    """
+    from .io import read_h5md
+
+    path = Path(run_dir)
+    if path.is_dir():
+        for name in ("trajectory.h5md", "trajectory.extxyz"):
+            if (path / name).exists():
+                path = path / name
+                break
+        else:
+            raise FileNotFoundError(f"{run_dir} holds no trajectory.h5md or trajectory.extxyz "
+                                    "(ase-fluidbed run writes both)")
+    elif not path.exists():
+        raise FileNotFoundError(f"no such run folder or trajectory: {run_dir}")
+    if path.suffix == ".h5md":
+        first = read_h5md(path, index=0)
+    else:
+        import ase.io
+
+        first = ase.io.read(path, index=0)
+    y = first.positions[:, 1]
+    planar = bool(np.ptp(y) < 1e-9)
+    argv = [sys.executable, "-m", "ase", "gui"]
+    if planar:
+        argv += ["-R", "-90x"]
+    target = str(path) if frames is None else f"{path}@{frames}"
+    return argv + [target]
+
+
+def _cmd_view(args):
+    import subprocess
+
+    argv = view_command(args.run_dir, args.frames)
+    print(" ".join(argv[1:]).replace("-m ase", "ase", 1))
+    if args.print_only:
+        return 0
+    return subprocess.call(argv)
+
+
 def build_parser():
     p = argparse.ArgumentParser(
         prog="ase-fluidbed",
@@ -301,6 +347,15 @@ def build_parser():
                     help="sweep folder with summary.csv")
     rp.add_argument("--no-figures", action="store_true", help="fits and table only")
     rp.set_defaults(func=_cmd_report)
+    vw = sub.add_parser("view", help="open a run in ase gui, looking at the bed's x-z plane",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    vw.add_argument("run_dir", nargs="?", default="runs/point",
+                    help="run folder (ase-fluidbed run --out) or a trajectory file")
+    vw.add_argument("--frames", default=None,
+                    help="frames to open, ASE's slice syntax (e.g. -1, ::10)")
+    vw.add_argument("--print-only", action="store_true",
+                    help="print the ase gui command instead of starting it")
+    vw.set_defaults(func=_cmd_view)
     v = sub.add_parser("velocities", help="print terminal velocities of the scene (eq. 2)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _add_model_arguments(v)

@@ -2,8 +2,11 @@
 
 Convention (used by the calculator, the dynamics, the scenes and all writers):
 
-* one atom per sphere; mobile spheres have the symbol ``He``, fixed (distributor)
-  spheres ``Ar`` -- only so that viewers colour them apart; the symbol carries no physics;
+* one atom per sphere; mobile spheres have the symbol ``Si``, fixed (distributor)
+  spheres ``Ar`` -- only so that viewers colour them apart and draw them at their size
+  (``ase gui`` draws 0.89 x the covalent radius in Å: 0.99 for Si, 0.94 for Ar, against
+  the sphere radius 1); the symbol carries no physics.  Files written before 0.2 marked
+  mobile spheres ``He``; readers map that legacy marker to ``Si``;
 * ``atoms.arrays["radius"]``: ``(N,)`` float, sphere radius in units of ``a`` (all 1);
 * ``atoms.arrays["fixed"]``: ``(N,)`` bool, True for fixed spheres, *and* an
   :class:`ase.constraints.FixAtoms` constraint on the same indices (the constraint is
@@ -18,8 +21,10 @@ import numpy as np
 
 from .units import MASS, RADIUS
 
-MOBILE_SYMBOL = "He"
+MOBILE_SYMBOL = "Si"
 FIXED_SYMBOL = "Ar"
+#: The mobile marker of files written before 0.2 (``ase gui`` drew it at 0.25 of its size).
+LEGACY_MOBILE_SYMBOL = "He"
 
 
 def make_spheres(positions, cell=None, fixed=None, velocities=None):

@@ -26,15 +26,19 @@ from _common import RESULTS, machine, save  # noqa: E402
 # the same interleaved chunk timing from the same state as bench_performance's
 from bench_performance import CHUNK_STEPS, DEVELOPED_STATE, developed_costs  # noqa: E402
 
+from ase_fluidbed.presets import PRESETS  # noqa: E402
+
 SETTINGS = {
     "recommended": dict(tol=1e-6, lub_cutoff=3.5, min_gap=1e-4, far_field_refresh=0.1,
                         far_field_precision="single"),
     "fastest": dict(tol=1e-5, lub_cutoff=3.5, min_gap=1e-4, far_field_refresh=0.1,
                     far_field_precision="single", linear_solver="mixed", cg_tol=1e-8),
-    "sweeps (tol 1e-6, refresh 0.05)": dict(tol=1e-6, far_field_refresh=0.05),
-    "paper's model (M_inf every step)": dict(tol=1e-6),
+    "quick grid's run (tol 1e-6, refresh 0.05)": dict(tol=1e-6, far_field_refresh=0.05),
 }
 DT = 0.05
+# the presets of the registry, each at its own time step and integrator
+PRESET_SETTINGS = {f"preset {name}": (dict(preset=name), p.timestep)
+                   for name, p in PRESETS.items() if name != "reference"}
 
 
 def chosen_settings():
@@ -57,6 +61,7 @@ def main():
     ap.add_argument("--rounds", type=int, default=12, help="chunks per setting")
     args = ap.parse_args()
     settings = {name: (knobs, DT) for name, knobs in SETTINGS.items()}
+    settings.update(PRESET_SETTINGS)
     for label, choice in chosen_settings().items():
         settings[label] = choice
         print(f"{label}: {choice[0]}, dt {choice[1]} (bench_performance.json)")

@@ -24,7 +24,7 @@ from ase_fluidbed.scenes import paper_bed  # noqa: E402
 
 def run(flow, stokes, dt, steps, knobs):
     atoms = paper_bed()
-    atoms.calc = StokesianCalculator(flow=flow, **knobs)
+    atoms.calc = StokesianCalculator(flow=flow, **{"preset": "paper", **knobs})
     dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=stokes)
     rows = []
     marks = []

@@ -39,14 +39,17 @@ from _common import RESULTS, cholesky_unit, machine, median_time, save, save_fig
 from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator  # noqa: E402
 from ase_fluidbed.analysis.observables import kinetic_energy, mean_height  # noqa: E402
 from ase_fluidbed.hydro import HydroSettings, TerminalVelocitySolver  # noqa: E402
+from ase_fluidbed.presets import PRESETS  # noqa: E402
 from ase_fluidbed.scenes import paper_bed  # noqa: E402
 from ase_fluidbed.spheres import fixed_mask  # noqa: E402
 
 FLOW, STOKES = 0.3, 10.0
 REFERENCE = dict(tol=1e-8, lub_cutoff=6.0, min_gap=1e-6, far_field_refresh=0.0)
 REFERENCE_DT = 0.01
-DEFAULT = dict(tol=1e-6, lub_cutoff=4.0, min_gap=1e-6, far_field_refresh=0.0)
-DEFAULT_DT = 0.05
+# the paper preset (ase_fluidbed.presets): the package's defaults before presets existed
+DEFAULT = {k: PRESETS["paper"].knobs[k] for k in ("tol", "lub_cutoff", "min_gap",
+                                                  "far_field_refresh")}
+DEFAULT_DT = PRESETS["paper"].timestep
 # The runs of (b) vary one knob at a time from this base: the defaults with the far field
 # reused (refresh 0.1 a) and the lubrication range of 5 a.  From the defaults themselves
 # (M^inf rebuilt every step, ~60 % of a step) the cost differences of the other knobs
@@ -88,10 +91,17 @@ SECOND_PASS = ("linear_solver", "far_field_precision")
 COST_TIE = 0.05
 
 
+def _on_paper(knobs):
+    """Calculator arguments: ``knobs`` on top of the ``"paper"`` preset (the package's
+    defaults when these knob scans were designed; the frozen-V integrator with it),
+    unless ``knobs`` name a preset of their own (``bench_developed_bed`` times presets)."""
+    return {"preset": "paper", **knobs}
+
+
 def fluidized_state(t_spin=20.0):
     """The paper's bed after ``t_spin`` time units at (0.3, 10) from rest (default knobs)."""
     atoms = paper_bed()
-    atoms.calc = StokesianCalculator(flow=FLOW, **{k: v for k, v in DEFAULT.items()})
+    atoms.calc = StokesianCalculator(flow=FLOW, **_on_paper(DEFAULT))
     dyn = EffectiveStokesDynamics(atoms, timestep=DEFAULT_DT, stokes=STOKES)
     dyn.run(int(round(t_spin / DEFAULT_DT)))
     atoms.calc = None
@@ -150,7 +160,7 @@ def short_run(state, knobs, dt, t_run, chunk=None):
     """Run ``t_run`` from ``state``; with ``chunk``, also time every ``chunk`` steps
     against a Cholesky unit timed just before them (``chunk_per_cholesky``)."""
     atoms = state.copy()
-    atoms.calc = StokesianCalculator(flow=FLOW, **knobs)
+    atoms.calc = StokesianCalculator(flow=FLOW, **_on_paper(knobs))
     dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=STOKES)
     mobile = ~fixed_mask(atoms)
     sample = max(1, int(round(0.1 / dt)))
@@ -204,7 +214,7 @@ def developed_costs(settings, rounds=DEVELOPED_CHUNKS):
         atoms = paper_bed()
         atoms.positions = z["positions"]
         atoms.set_velocities(z["velocities"])
-        atoms.calc = StokesianCalculator(flow=float(z["flow"]), **knobs)
+        atoms.calc = StokesianCalculator(flow=float(z["flow"]), **_on_paper(knobs))
         dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=float(z["stokes"]))
         dyn.run(5)  # compile and fill the caches
         dyns.append((dyn, atoms))

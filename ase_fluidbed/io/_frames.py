@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..spheres import FIXED_SYMBOL, MOBILE_SYMBOL, fixed_mask, make_spheres, periodic_lengths
+from ase.data import atomic_numbers
+
+from ..spheres import (FIXED_SYMBOL, LEGACY_MOBILE_SYMBOL, MOBILE_SYMBOL, fixed_mask,
+                       make_spheres, periodic_lengths)
 
 TERMINAL_VELOCITY = "terminal_velocity"
 """Name of the optional ``(N, 3)`` per-atom array the dynamics may store."""
@@ -127,7 +130,8 @@ def build_atoms(positions, *, box=None, fixed=None, velocities=None, radius=None
     radius : array_like, shape (N,), optional
         Units ``a`` (default 1).
     numbers : array_like of int, shape (N,), optional
-        Atomic numbers; default from ``fixed`` (He mobile, Ar fixed).
+        Atomic numbers; default from ``fixed`` (Si mobile, Ar fixed; the legacy He
+        marker of older files reads as Si).
     terminal_velocity : array_like, shape (N, 3), optional
         Stored in ``atoms.arrays["terminal_velocity"]``; skipped if all NaN.
     time, step : float, int, optional
@@ -144,7 +148,9 @@ def build_atoms(positions, *, box=None, fixed=None, velocities=None, radius=None
         # Only override when the file carries real element numbers (foreign files may
         # store 0-based species ids; the fixed mask already chose He/Ar then).
         if np.all(numbers > 0):
-            atoms.numbers = numbers
+            # the legacy mobile marker (He, drawn at a quarter of the sphere's size)
+            legacy = atomic_numbers[LEGACY_MOBILE_SYMBOL]
+            atoms.numbers = np.where(numbers == legacy, atomic_numbers[MOBILE_SYMBOL], numbers)
     if radius is not None:
         atoms.arrays["radius"][:] = np.asarray(radius, float).reshape(n)
     if velocities is not None:
@@ -162,7 +168,7 @@ def build_atoms(positions, *, box=None, fixed=None, velocities=None, radius=None
 
 
 def symbols_for(fixed):
-    """Marker symbols (``He`` mobile, ``Ar`` fixed) for a ``(N,)`` bool mask."""
+    """Marker symbols (``Si`` mobile, ``Ar`` fixed) for a ``(N,)`` bool mask."""
     return np.where(np.asarray(fixed, bool), FIXED_SYMBOL, MOBILE_SYMBOL)
 
 

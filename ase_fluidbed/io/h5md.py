@@ -697,6 +697,12 @@ def read_h5md(path, index=-1):
     return out[0] if single else out
 
 
+def h5md_frame_count(path):
+    """Number of complete, readable frames of an H5MD file (what :func:`read_h5md` reads)."""
+    with _open_for_read(path) as f:
+        return int(_inspect(f, os.fspath(path)).n_frames)
+
+
 def read_h5md_metadata(path):
     """The run metadata stored by :class:`H5MDWriter`.
 

@@ -11,7 +11,7 @@ units even where MDAnalysis prints "ps" or "Å".
 Topology
 --------
 Every Universe built here carries ``types`` (``"mobile"`` / ``"fixed"``), ``names``
-(``"He"`` / ``"Ar"``, the marker symbols), ``elements``, ``radii`` (``a``) and
+(``"Si"`` / ``"Ar"``, the marker symbols), ``elements``, ``radii`` (``a``) and
 ``masses`` (1), so ``u.select_atoms("type mobile")`` picks the mobile spheres.
 """
 from __future__ import annotations
@@ -22,6 +22,7 @@ import warnings
 
 import numpy as np
 
+from ..spheres import FIXED_SYMBOL, MOBILE_SYMBOL
 from ._frames import as_frames, frame_arrays, frame_time_step
 
 MOBILE_TYPE = "mobile"
@@ -51,8 +52,8 @@ def _quiet():
 def _add_topology(u, fixed, radius):
     fixed = np.asarray(fixed, bool)
     u.add_TopologyAttr("types", np.where(fixed, FIXED_TYPE, MOBILE_TYPE).astype(object))
-    u.add_TopologyAttr("names", np.where(fixed, "Ar", "He").astype(object))
-    u.add_TopologyAttr("elements", np.where(fixed, "Ar", "He").astype(object))
+    u.add_TopologyAttr("names", np.where(fixed, FIXED_SYMBOL, MOBILE_SYMBOL).astype(object))
+    u.add_TopologyAttr("elements", np.where(fixed, FIXED_SYMBOL, MOBILE_SYMBOL).astype(object))
     u.add_TopologyAttr("radii", np.asarray(radius, float))
     u.add_TopologyAttr("masses", np.ones(len(fixed)))
     return u
