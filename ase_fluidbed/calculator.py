@@ -251,6 +251,24 @@ class StokesianCalculator(Calculator):
         if "forces" in properties:  # a dense product: only when asked for
             self.results["forces"] = self._solution.forces_at(vel)
 
+    def mean_self_resistance(self, atoms=None):
+        """Mean self-resistance ``<R_c>`` of the mobile spheres [6 pi mu a] (paper eq.
+        ``st-mean``: ``St = St_0 / <R_c>``): the diagonal of ``R = (M^inf)^-1 + R_lub``
+        averaged over the mobile spheres and the solved components; 1 for a lone sphere.
+
+        Raises
+        ------
+        NotImplementedError
+            With ``linear_solver="matrix_free"``, which forms no resistance matrix.
+        """
+        self.get_property("terminal_velocities", atoms)
+        sol = self._solution
+        if sol.resistance is None:
+            raise NotImplementedError("the matrix-free solve forms no resistance matrix")
+        nc = len(sol.components)
+        diag = np.diag(sol.resistance).reshape(-1, nc)[~np.asarray(sol.fixed, bool)]
+        return float(diag.mean())
+
     def solver_state(self):
         """The solver's history as arrays, for a checkpoint (see :meth:`restore_solver_state`).
 

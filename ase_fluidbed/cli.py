@@ -18,12 +18,17 @@ def _add_model_arguments(p, point=True):
 
     if point:
         g = p.add_argument_group("model (paper eqs. 1-2)")
-        g.add_argument("--flow", type=float, default=0.3,
+        g.add_argument("--flow", type=float, default=None,
                        help="fluid flow rate u_inf along +z [U0] (paper: 0.05 ... 0.8; "
                             "default 0.3)")
-        g.add_argument("--stokes", type=float, default=10.0,
+        g.add_argument("--stokes", type=float, default=None,
                        help="effective Stokes number St, the velocity relaxation time [a/U0] "
-                            "(paper: 0.1 ... 100; default 10)")
+                            "(paper: 0.1 ... 100; default 10, with --si the bare St_0)")
+        g.add_argument("--si", default=None, metavar="radius=..,rho_p=..,rho_f=..,mu=..,u_sup=..",
+                       help="a bed in SI units: particle radius [m], particle and fluid "
+                            "densities [kg/m^3], viscosity [Pa s], superficial velocity "
+                            "[m/s] (optional g [m/s^2]); sets --flow = u_sup/U0, prints the "
+                            "reduced parameters and the times in seconds")
     fast, paper = PRESETS["fast"], PRESETS["paper"]
     h = p.add_argument_group(
         "numerics (appendix A, B): a preset, each knob overriding it (default: the preset's)")
@@ -74,6 +79,64 @@ def _add_model_arguments(p, point=True):
                         "(34, 2, 100), settled at u_inf = 0 (paper Sec. II)")
     if point:
         s.add_argument("--seed", type=int, default=0, help="seed of the initial bed (default 0)")
+
+
+SI_KEYS = {"radius": "radius", "rho_p": "particle_density", "rho_f": "fluid_density",
+           "mu": "viscosity", "g": "gravity"}
+
+
+def parse_si(text):
+    """``"radius=..,rho_p=..,rho_f=..,mu=..,u_sup=.."`` -> (PhysicalSystem, u_sup [m/s])."""
+    from .units import PhysicalSystem
+
+    values = {}
+    for item in text.split(","):
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or key not in (*SI_KEYS, "u_sup"):
+            raise ValueError(f"--si: expected key=value with keys {sorted((*SI_KEYS, 'u_sup'))}, "
+                             f"got {item!r}")
+        try:
+            values[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--si: {key} must be a number, got {value!r}") from None
+    missing = {"radius", "rho_p", "rho_f", "mu", "u_sup"} - set(values)
+    if missing:
+        raise ValueError(f"--si: missing {sorted(missing)}")
+    u_sup = values.pop("u_sup")
+    if not u_sup >= 0:
+        raise ValueError(f"--si: u_sup must be >= 0 [m/s], got {u_sup!r}")
+    return PhysicalSystem(**{SI_KEYS[k]: v for k, v in values.items()}), u_sup
+
+
+def _point(args):
+    """``(flow, stokes, system)`` of the command line: reduced, or from ``--si``."""
+    if args.si is None:
+        return (0.3 if args.flow is None else args.flow,
+                10.0 if args.stokes is None else args.stokes, None)
+    if args.flow is not None:
+        raise ValueError("give the flow either as --flow (reduced) or as u_sup in --si, not both")
+    system, u_sup = parse_si(args.si)
+    stokes = system.bare_stokes if args.stokes is None else args.stokes
+    return system.flow(u_sup), stokes, system
+
+
+def _print_si(system, flow, stokes, atoms=None):
+    print(f"SI bed: a = {system.radius:g} m, rho_p = {system.particle_density:g}, rho_f = "
+          f"{system.fluid_density:g} kg/m^3, mu = {system.viscosity:g} Pa s")
+    print(f"  U0 = {system.settling_velocity:.4g} m/s, a/U0 = {system.time_unit:.4g} s, "
+          f"6 pi mu a U0 = {system.force_unit:.4g} N, Re_p = {system.particle_reynolds:.3g}")
+    print(f"  u_inf = {flow:.4g} U0 (superficial {system.superficial_velocity(flow):.4g} m/s), "
+          f"bare St_0 = {system.bare_stokes:.4g}; this run: St = {stokes:.4g}")
+    if atoms is not None:
+        from .calculator import StokesianCalculator
+
+        probe = atoms.copy()
+        probe.calc = StokesianCalculator(flow=flow, preset="paper")
+        r = probe.calc.mean_self_resistance(probe)
+        print(f"  appendix eq. st-mean: <R_c> of the starting bed = {r:.4g}, St_0/<R_c> = "
+              f"{system.effective_stokes(r):.3g} (set by the lubrication cut-off min_gap "
+              "at the resting contacts; --stokes chooses the St of eq. (1))")
 
 
 def _knobs(args):
@@ -157,11 +220,34 @@ def _cmd_report(args):
     return 0
 
 
+def _announce_compile():
+    """Say so when the numba kernels have not been compiled on this machine yet."""
+    import os
+
+    import ase_fluidbed
+
+    root = os.environ.get("NUMBA_CACHE_DIR") or os.path.dirname(ase_fluidbed.__file__)
+    if not any(Path(root).rglob("*.nbi")):
+        print("compiling the numerical kernels (numba) once for this machine: ~40 s; later "
+              "runs start at once", flush=True)
+
+
 def _cmd_run(args):
-    from .io import read_h5md, read_h5md_observables, write_extxyz
+    from .analysis import summarize_run
+    from .io import h5md_frame_count, read_h5md, read_h5md_observables, write_extxyz
+    from .movie import snapshots_figure, write_movie
     from .runner import RunInterrupted, simulate_point
 
+    t_start = time.perf_counter()
+    _announce_compile()
+
     preset, extra = _resolved(args)
+    flow, stokes, system = _point(args)
+    args.flow, args.stokes = flow, stokes
+    if system is not None:
+        from .scenes import get_scene
+
+        _print_si(system, flow, stokes, get_scene(args.scene, seed=args.seed, progress=True))
     out = Path(args.out)
     print(f"preset {preset.name} (dt {preset.timestep:g} a/U0, {preset.integrator} integrator"
           + (f"; overrides: {', '.join(preset.overrides)}" if preset.overrides else "") + ")")
@@ -175,23 +261,54 @@ def _cmd_run(args):
         print(f"\ninterrupted: trajectory flushed, checkpoint {exc.checkpoint}; "
               f"continue with the same command plus --resume", file=sys.stderr)
         return 128 + int(exc.signum)
-    frames = read_h5md(res["trajectory"], index=slice(None))
+    traj = res["trajectory"]
+    n_frames = h5md_frame_count(traj)
+    xyz_every = max(1, int(round(args.extxyz_every / args.write_every)))
+    frames = read_h5md(traj, index=slice(None, None, xyz_every))
     xyz = out / "trajectory.extxyz"
     write_extxyz(xyz, frames, times=[a.info.get("time") for a in frames])
-    obs = read_h5md_observables(res["trajectory"])
+    obs = read_h5md_observables(traj)
     data = np.column_stack([obs["time"], obs["E"], obs["H"]])
     np.savetxt(out / "observables.csv", data, delimiter=",", header="time,E,H", comments="")
     _plot_observables(data, out / "observables.png", args)
+    t_end = float(data[-1, 0])
+    try:
+        summary = summarize_run(traj, args.flow, args.stokes, msd=False)
+    except ValueError as exc:  # too short a run for window averages
+        summary = None
+        print(f"\nno averages: {exc}")
+    t0 = summary["t_start"] if summary and summary["t_start"] is not None else 0.0
+    snaps = snapshots_figure(traj, out / "snapshots.png",
+                             np.linspace(t0 + 0.25 * (t_end - t0), t_end, 4),
+                             title=f"u∞ = {args.flow:g}, St = {args.stokes:g}")
+    movie = None
+    if not args.no_movie:
+        movie = write_movie(traj, out / "movie.mp4",
+                            every=max(1, int(round(args.movie_every / args.write_every))),
+                            title=f"u∞ = {args.flow:g}, St = {args.stokes:g}", shade=True,
+                            progress=True)
+    t_wall = time.perf_counter() - t_start
     steps = res["steps_this_call"]
+    print()
     if steps:
-        print(f"\n{steps} steps in {res['seconds']:.1f} s ({1e3 * res['seconds_per_step']:.1f} ms/step): "
-              f"{steps * preset.timestep / res['seconds']:.3g} time units per wall second")
-    print(f"trajectory: {res['trajectory']} (H5MD, MDAnalysis.Universe) and {xyz} "
-          f"(ase gui {xyz})\nobservables: {out / 'observables.csv'}, {out / 'observables.png'}\n")
-    print(f"{'t [a/U0]':>10} {'E(t) [U0^2]':>14} {'H(t) [a]':>10}")
-    stride = max(1, len(data) // 20)
-    for t, e, h in data[::stride]:
-        print(f"{t:10.2f} {e:14.6e} {h:10.4f}")
+        print(f"{steps} steps in {res['seconds']:.1f} s ({1e3 * res['seconds_per_step']:.1f} ms/step): "
+              f"{steps * preset.timestep / res['seconds']:.3g} a/U0 per wall second")
+    print(f"trajectory: {traj} (H5MD, {n_frames} frames: ase gui / ase.io.read / "
+          f"MDAnalysis.Universe) and {xyz} (every {xyz_every} frames)")
+    print(f"observables: {out / 'observables.csv'}, {out / 'observables.png'}; snapshots: {snaps}"
+          + (f"; movie: {movie}" if movie else ""))
+    print(f"look at it: ase-fluidbed view {out}\n")
+    if summary is None:
+        print(f"wall time {t_wall:.1f} s in all")
+        return 0
+    E, H, VH = summary["E_mean"], summary["H_mean"], summary["V_H"]
+    window = f"[{summary['t_start']:g}, {summary['t_end']:g}] a/U0"
+    print(f"u_inf = {args.flow:g}, St = {args.stokes:g} over the developed part {window} "
+          f"({summary['window_method']}):")
+    print(f"  E-bar = {E:.4g} +- {summary['E_err']:.2g} U0^2   H-bar = {H:.4g} +- "
+          f"{summary['H_err']:.2g} a   V_H = {VH:.4g} +- {summary['V_H_err']:.2g} a^2")
+    print(f"  phase: {summary['phase']} (from E-bar and V_H)   wall time {t_wall:.1f} s in all"
+          + (f" ({system.seconds(t_end):.3g} s of the SI bed)" if system is not None else ""))
     return 0
 
 
@@ -220,6 +337,9 @@ def _cmd_velocities(args):
 
     atoms = get_scene(args.scene, seed=args.seed, progress=True)
     preset, extra = _resolved(args)
+    args.flow, args.stokes, system = _point(args)
+    if system is not None:
+        _print_si(system, args.flow, args.stokes, atoms)
     atoms.calc = StokesianCalculator(flow=args.flow, preset=preset.name,
                                      **preset.calculator_knobs(), **extra)
     t0 = time.perf_counter()
@@ -278,6 +398,20 @@ def _cmd_view(args):
     return subprocess.call(argv)
 
 
+def _cmd_movie(args):
+    from .movie import write_movie
+
+    path = Path(args.run_dir)
+    traj = path / "trajectory.h5md" if path.is_dir() else path
+    if not traj.exists():
+        raise FileNotFoundError(f"no trajectory.h5md in {args.run_dir}")
+    out = Path(args.out) if args.out else traj.with_name("movie.mp4")
+    written = write_movie(traj, out, every=args.every, fps=args.fps, shade=args.shade,
+                          title=args.title or traj.parent.name, progress=True)
+    print(f"movie: {written}")
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(
         prog="ase-fluidbed",
@@ -287,12 +421,19 @@ def build_parser():
     r = sub.add_parser("run", help="simulate one (u_inf, St) point and write its trajectory",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _add_model_arguments(r)
-    r.add_argument("--time", type=float, default=20.0, help="simulated time [a/U0]")
+    r.add_argument("--time", type=float, default=600.0,
+                   help="simulated time [a/U0] (the bubbling bed at (0.3, 10) develops in "
+                        "~270 a/U0)")
     r.add_argument("--dt", type=float, default=None,
                    help="time step [a/U0] (default: the preset's; fast 0.5, paper 0.05)")
-    r.add_argument("--write-every", type=float, default=0.5,
-                   help="time between trajectory frames [a/U0]")
-    r.add_argument("--checkpoint-every", type=float, default=5.0,
+    r.add_argument("--write-every", type=float, default=1.0,
+                   help="time between H5MD trajectory frames [a/U0]")
+    r.add_argument("--extxyz-every", type=float, default=5.0,
+                   help="time between the frames of the extended-XYZ copy [a/U0]")
+    r.add_argument("--movie-every", type=float, default=2.0,
+                   help="time between movie frames [a/U0]")
+    r.add_argument("--no-movie", action="store_true", help="skip movie.mp4")
+    r.add_argument("--checkpoint-every", type=float, default=20.0,
                    help="time between checkpoints [a/U0]")
     r.add_argument("--resume", action="store_true",
                    help="continue from OUT/checkpoint.npz (after Ctrl-C, SIGTERM or a crash)")
@@ -356,6 +497,17 @@ def build_parser():
     vw.add_argument("--print-only", action="store_true",
                     help="print the ase gui command instead of starting it")
     vw.set_defaults(func=_cmd_view)
+    mv = sub.add_parser("movie", help="render a run to movie.mp4 (GIF without ffmpeg)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    mv.add_argument("run_dir", nargs="?", default="runs/point",
+                    help="run folder (with trajectory.h5md) or an H5MD file")
+    mv.add_argument("--out", default=None, help="output file (default RUN_DIR/movie.mp4)")
+    mv.add_argument("--every", type=int, default=1, help="use every n-th frame")
+    mv.add_argument("--fps", type=int, default=20, help="frames per second")
+    mv.add_argument("--shade", action="store_true",
+                    help="shade the coarse-grained solid fraction")
+    mv.add_argument("--title", default=None, help="title (default: the run folder)")
+    mv.set_defaults(func=_cmd_movie)
     v = sub.add_parser("velocities", help="print terminal velocities of the scene (eq. 2)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _add_model_arguments(v)

@@ -245,7 +245,7 @@ def _run(atoms, dyn, flag, mode, traj_path, ckpt_path, settings, sample_every, c
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=n_total, initial=dyn.nsteps, unit="step",
+        bar = tqdm(total=n_total, initial=dyn.nsteps, unit="step", mininterval=0.5,
                    desc=f"u={flow:g} St={stokes:g}")
     try:
         if mode == "w":

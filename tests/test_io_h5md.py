@@ -97,7 +97,7 @@ def test_observables_and_layout(tmp_path):
         assert g["box"].attrs["dimension"] == 3
         assert np.allclose(g["box/edges/value"][:], CELL)
         assert g["fixed"][:].tolist() == [True] * 3 + [False] * 9
-        assert g["species"][:].tolist() == [18] * 3 + [2] * 9
+        assert g["species"][:].tolist() == [18] * 3 + [14] * 9   # Ar fixed, Si mobile
         units = json.loads(f["parameters"].attrs["units"])
         assert units["time"] == "a/U0"
         # one step/time pair shared by every element (hard links)
@@ -342,3 +342,23 @@ def test_unreadable_final_chunk_is_cut_off_on_read_and_append(tmp_path):
             w.write(time=0.25 * cut, step=5 * cut)
     frames = read_h5md(p, ":")
     assert len(frames) == cut + 1 and frames[-1].info["step"] == 5 * cut
+
+
+def test_files_with_the_legacy_mobile_marker_read_as_si(tmp_path):
+    # files written before 0.2 marked mobile spheres He (ase gui drew them at a quarter
+    # of their size); they read back as Si, fixed spheres stay Ar
+    import h5py
+
+    from ase_fluidbed.io import H5MDWriter, read_h5md
+    from ase_fluidbed.spheres import make_spheres
+
+    atoms = make_spheres([[0.0, 0, 0], [3.0, 0, 0]], cell=(10.0, 10.0, 10.0),
+                         fixed=[True, False])
+    path = tmp_path / "old.h5md"
+    with H5MDWriter(path, atoms) as w:
+        w.write(time=0.0)
+    with h5py.File(path, "r+") as f:
+        g = f["particles"][list(f["particles"])[0]]
+        g["species"][...] = [18, 2]
+    back = read_h5md(path)
+    assert back.get_chemical_symbols() == ["Ar", "Si"]
