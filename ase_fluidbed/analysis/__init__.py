@@ -1,7 +1,15 @@
 """Analysis of fluidized-bed runs: observables, diffusion, structure."""
 from .observables import kinetic_energy, mean_height
 
-__all__ = ["kinetic_energy", "mean_height"]
+__all__ = ["kinetic_energy", "mean_height", "BedObservables"]
+
+
+def __getattr__(name):
+    # MDAnalysis is imported only when its analyses are asked for
+    if name == "BedObservables":
+        from .mda import BedObservables
+        return BedObservables
+    raise AttributeError(f"module 'ase_fluidbed.analysis' has no attribute {name!r}")
 
 # Time series, statistics, phases, fits and run summaries (paper Sec. III--IV).
 from .fits import (fit_all, fit_arrhenius, fit_energy_flow, fit_linear,  # noqa: E402

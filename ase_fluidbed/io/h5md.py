@@ -697,6 +697,13 @@ def read_h5md(path, index=-1):
     return out[0] if single else out
 
 
+def h5md_fixed_mask(path):
+    """The fixed-sphere mask ``(N,)`` an H5MD file stores, or None where it marks none."""
+    with _open_for_read(path) as f:
+        g = f[GROUP] if GROUP in f else f["particles"][list(f["particles"])[0]]
+        return np.asarray(g["fixed"][()], bool) if "fixed" in g else None
+
+
 def h5md_frame_count(path):
     """Number of complete, readable frames of an H5MD file (what :func:`read_h5md` reads)."""
     with _open_for_read(path) as f:

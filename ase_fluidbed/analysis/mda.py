@@ -1,0 +1,106 @@
+"""MDAnalysis analyses of a bed: ``AnalysisBase`` subclasses that run on any Universe.
+
+They follow MDAnalysis' conventions (``run(start, stop, step)``, ``results``, per-frame
+arrays; https://userguide.mdanalysis.org/stable/examples/analysis/custom_trajectory_analysis.html)
+and take positions (and velocities where needed) from whatever reader the Universe has —
+the package's H5MD files (``mda.Universe("trajectory.h5md")`` or
+:func:`~ase_fluidbed.io.to_universe`), LAMMPS dumps, others.  Units are the file's: the
+package writes reduced ones (``a``, ``U0``, ``a/U0``).
+
+Which spheres count (``mobile=None``): the mobile spheres as the package's files mark
+them — the ``types`` of :func:`~ase_fluidbed.io.to_universe` (``"fixed"``/``"mobile"``) or
+the ``fixed`` dataset of an H5MD file the Universe reads — and all atoms of files that
+mark none.  ``mobile=`` takes an AtomGroup, a selection string or a boolean mask.
+"""
+from __future__ import annotations
+
+import numpy as np
+from MDAnalysis.analysis.base import AnalysisBase
+
+from .statistics import block_average
+
+
+def default_mobile(atomgroup):
+    """Boolean mask ``(n,)`` of the mobile spheres of ``atomgroup`` (module docstring)."""
+    from ..io.mdanalysis import FIXED_TYPE
+
+    ag = atomgroup.atoms
+    if hasattr(ag, "types") and np.any(ag.types == FIXED_TYPE):
+        return np.asarray(ag.types != FIXED_TYPE)
+    fname = getattr(ag.universe.trajectory, "filename", None)
+    if isinstance(fname, str) and fname.endswith((".h5md", ".h5")):
+        from ..io.h5md import h5md_fixed_mask
+
+        try:
+            fixed = h5md_fixed_mask(fname)
+        except (OSError, ValueError, KeyError):
+            fixed = None
+        if fixed is not None and len(fixed) == ag.universe.atoms.n_atoms:
+            return ~fixed[ag.indices]
+    return np.ones(ag.n_atoms, bool)
+
+
+def _select(atomgroup, mobile):
+    ag = atomgroup.atoms
+    if mobile is None:
+        return ag[default_mobile(ag)]
+    if isinstance(mobile, str):
+        return ag.select_atoms(mobile)
+    if hasattr(mobile, "indices"):
+        return mobile
+    mask = np.asarray(mobile, bool)
+    if mask.shape != (ag.n_atoms,):
+        raise ValueError(f"mobile mask has shape {mask.shape}, the group {ag.n_atoms} atoms")
+    return ag[mask]
+
+
+class BedObservables(AnalysisBase):
+    """Kinetic energy and height of the mobile spheres per frame (paper Sec. III A).
+
+    ``E(t) = (1/N_M) sum_i |U_i|^2`` (the paper's kinetic energy per sphere, mass 1) and
+    ``H(t) = (1/N_M) sum_i z_i``; over the frames analysed: ``E_mean`` and ``H_mean``
+    with Flyvbjerg–Petersen blocking errors, and ``V_H``, the variance of ``H(t)``
+    (the paper's ``V_H = <(H - H-bar)^2>``).
+
+    Parameters
+    ----------
+    universe_or_atomgroup : MDAnalysis.Universe or AtomGroup
+    mobile : AtomGroup, str, array_like of bool, optional
+        The spheres to average over (module docstring for the default).
+
+    Attributes
+    ----------
+    results.kinetic_energy : ndarray, shape (n_frames,)
+        ``E(t)`` [U0^2] (NaN per frame where the trajectory has no velocities).
+    results.height : ndarray, shape (n_frames,)
+        ``H(t)`` [a].
+    results.times : ndarray, shape (n_frames,)
+    results.E_mean, results.E_err, results.H_mean, results.H_err, results.V_H : float
+    """
+
+    def __init__(self, universe_or_atomgroup, mobile=None, **kwargs):
+        ag = universe_or_atomgroup.atoms
+        super().__init__(ag.universe.trajectory, **kwargs)
+        self.mobile = _select(ag, mobile)
+        if self.mobile.n_atoms == 0:
+            raise ValueError("no mobile sphere selected")
+
+    def _prepare(self):
+        self.results.kinetic_energy = np.full(self.n_frames, np.nan)
+        self.results.height = np.full(self.n_frames, np.nan)
+        self.results.times = np.full(self.n_frames, np.nan)
+
+    def _single_frame(self):
+        i = self._frame_index
+        self.results.height[i] = float(self.mobile.positions[:, 2].mean())
+        self.results.times[i] = self._ts.time
+        if self._ts.has_velocities:
+            v = self.mobile.velocities.astype(float)
+            self.results.kinetic_energy[i] = float(np.einsum("ij,ij->", v, v) / len(v))
+
+    def _conclude(self):
+        e = block_average(self.results.kinetic_energy)
+        h = block_average(self.results.height)
+        self.results.E_mean, self.results.E_err = e.mean, e.error
+        self.results.H_mean, self.results.H_err = h.mean, h.error
+        self.results.V_H = float(np.var(self.results.height))
