@@ -179,9 +179,15 @@ def _cmd_sweep(args):
     knobs = {**preset.simulate_knobs(), **extra}
     if args.scene != "paper_bed":
         knobs["scene"] = args.scene
+    simulate = None
+    if args.synthetic:
+        from .sweep import synthetic_simulate_point as simulate
+    if args.out is None:
+        args.out = "results/paper_quick" if args.grid == "quick" else "results/paper_full"
     print(f"{len(points)} points x {run['total_time']:g} a/U0 -> {args.out} (preset "
           f"{preset.name}, dt {preset.timestep:g}, knobs {knobs})")
     res = run_sweep(None, None, out_dir=args.out, points=points, n_workers=args.workers,
+                    simulate=simulate,
                     scheduler=args.scheduler, retries=args.retries, force=args.force,
                     knobs=knobs, summarize_kwargs={"msd": not args.no_msd}, **run)
     print(f"{res.computed} computed, {res.skipped} skipped, {res.failed} failed -> {res.table}")
@@ -468,7 +474,10 @@ def build_parser():
     w.add_argument("--force", action="store_true", help="recompute finished points")
     w.add_argument("--no-msd", action="store_true", help="skip the EinsteinMSD cross-check")
     w.add_argument("--report", action="store_true", help="then write fits, figures, report")
-    w.add_argument("--out", default="results/paper_quick", help="sweep folder")
+    w.add_argument("--out", default=None,
+                   help="sweep folder (default results/paper_quick or results/paper_full)")
+    w.add_argument("--synthetic", action="store_true",
+                   help="the synthetic stand-in simulation (a pipeline test, not physics)")
     w.set_defaults(func=_cmd_sweep)
     a = sub.add_parser("analyse", aliases=["analyze"],
                        help="observables with errors of one trajectory (paper Sec. III)",

@@ -559,49 +559,11 @@ def synthetic_simulate_point(flow, stokes, *, seed=0, total_time=200.0, dt=0.05,
 
 
 # ------------------------------------------------------------------------ CLI
-def _parser():
-    p = argparse.ArgumentParser(
-        prog="python -m ase_fluidbed.sweep",
-        description="Sweep (u_inf, St, seed) on Dask; writes summary.csv, then (with "
-                    "--report) fits.json, figures/ and report.md.")
-    p.add_argument("--flows", type=float, nargs="+", default=list(PAPER_FLOWS),
-                   help="u_inf values [U0] (default: the paper's range)")
-    p.add_argument("--stokes", type=float, nargs="+", default=list(PAPER_STOKES),
-                   help="St values (default: the paper's range)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"sweep folder (default {DEFAULT_OUT})")
-    p.add_argument("--total-time", type=float, default=None, help="run length [a/U0]")
-    p.add_argument("--dt", type=float, default=None, help="time step [a/U0]")
-    p.add_argument("--sample-interval", type=float, default=None,
-                   help="time between stored frames [a/U0]")
-    p.add_argument("--workers", type=int, default=2, help="local Dask workers (default 2)")
-    p.add_argument("--scheduler", default=None,
-                   help="Dask scheduler address (tcp://...), or 'sync' (default: local)")
-    p.add_argument("--retries", type=int, default=2)
-    p.add_argument("--force", action="store_true", help="recompute finished points")
-    p.add_argument("--no-msd", action="store_true", help="skip the EinsteinMSD cross-check")
-    p.add_argument("--synthetic", action="store_true",
-                   help="use the synthetic stand-in simulation (pipeline test, not physics)")
-    p.add_argument("--report", action="store_true", help="write fits, figures and report")
-    return p
-
-
 def main(argv=None):
-    """Command-line entry point (``python -m ase_fluidbed.sweep --help``)."""
-    a = _parser().parse_args(argv)
-    knobs, dt = (None, a.dt) if a.synthetic else sweep_knobs(timestep=a.dt)
-    res = run_sweep(a.flows, a.stokes, a.seeds, out_dir=a.out,
-                    simulate=synthetic_simulate_point if a.synthetic else None, knobs=knobs,
-                    total_time=a.total_time, dt=dt, sample_interval=a.sample_interval,
-                    n_workers=a.workers, scheduler=a.scheduler, retries=a.retries,
-                    force=a.force, summarize_kwargs={"msd": not a.no_msd})
-    print(f"{res.computed} computed, {res.skipped} skipped, {res.failed} failed -> "
-          f"{res.table}")
-    if a.report:
-        from .report import write_report
+    """``python -m ase_fluidbed.sweep ARGS`` is ``ase-fluidbed sweep ARGS`` (one entry point)."""
+    from .cli import main as cli_main
 
-        print(write_report(a.out))
-    return 0 if res.failed == 0 else 1
+    return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":   # pragma: no cover
