@@ -418,6 +418,36 @@ def _cmd_movie(args):
     return 0
 
 
+def _cmd_fluidization(args):
+    import json
+
+    from .analysis.fluidization import fluidization_point, minimum_fluidization, plot_fluidization
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    curve = []
+    print(f"{'u_inf':>7} {'dP [6pi mu U0/a]':>18} {'distributor':>12} {'contact load':>13} "
+          f"{'E-bar':>9}")
+    for u in sorted(args.flows):
+        r = fluidization_point(u, args.stokes, total_time=args.time, t_start=args.t_start,
+                               seed=args.seed, preset=args.preset)
+        curve.append(r)
+        print(f"{u:7.3f} {r['pressure_drop']:10.4f} +- {r['pressure_drop_err']:.1g} "
+              f"{r['distributor_pressure']:12.4f} {r['contact_fraction']:13.2e} "
+              f"{r['E_mean']:9.3g}", flush=True)
+    mf = minimum_fluidization(curve)
+    fig = plot_fluidization(curve, out / "fluidization.png", u_c=args.u_c)
+    (out / "curve.json").write_text(json.dumps(dict(curve=curve, minimum_fluidization=mf,
+                                                    weight_pressure=curve[0]["weight_pressure"]),
+                                               indent=1, default=float))
+    if mf["u_mf"] is not None:
+        print(f"minimum fluidization u_mf = {mf['u_mf']:.4f} +- {mf['u_mf_err']:.1g} U0 "
+              f"(packed-bed line through {len(mf['flows'])} points meets the weight "
+              f"{curve[0]['weight_pressure']:.4g})")
+    print(f"curve: {out / 'curve.json'}, figure: {fig}")
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(
         prog="ase-fluidbed",
@@ -517,6 +547,21 @@ def build_parser():
                     help="shade the coarse-grained solid fraction")
     mv.add_argument("--title", default=None, help="title (default: the run folder)")
     mv.set_defaults(func=_cmd_movie)
+    fz = sub.add_parser("fluidization",
+                        help="pressure drop and contact load against u_inf (short runs)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    fz.add_argument("--flows", type=float, nargs="+",
+                    default=[0.02, 0.04, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2, 0.3, 0.4],
+                    help="u_inf values [U0]")
+    fz.add_argument("--stokes", type=float, default=10.0, help="St")
+    fz.add_argument("--time", type=float, default=200.0, help="run length per flow [a/U0]")
+    fz.add_argument("--t-start", type=float, default=100.0, help="start of the averages [a/U0]")
+    fz.add_argument("--seed", type=int, default=0, help="seed of the bed")
+    fz.add_argument("--preset", default="fast", help="numerics preset")
+    fz.add_argument("--u-c", type=float, default=None,
+                    help="u_c of the E-bar fit (paper eq. 6) to draw for comparison")
+    fz.add_argument("--out", default="runs/fluidization", help="output folder")
+    fz.set_defaults(func=_cmd_fluidization)
     v = sub.add_parser("velocities", help="print terminal velocities of the scene (eq. 2)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _add_model_arguments(v)

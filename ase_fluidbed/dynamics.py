@@ -71,7 +71,11 @@ class EffectiveStokesDynamics(MolecularDynamics):
     ----------
     last_step : dict
         Statistics of the last step: ``collisions``, ``max_overlap``, ``capped``,
-        ``seconds_hydro``, ``seconds_collisions``, ``seconds_total``.
+        ``contact_force`` (3,) — the mean contact force of the fixed spheres on the mobile
+        ones over the step, in the units of eq. (1) (a mobile sphere's weight is 1), from
+        ``int F_c dt = St dU + dx - V dt`` summed over the mobile spheres, whose mutual
+        contacts cancel — and ``seconds_hydro``, ``seconds_collisions``,
+        ``seconds_total``.
     """
 
     def __init__(self, atoms, timestep=None, stokes=None, *, trajectory=None, logfile=None,
@@ -102,7 +106,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self.overlap_tol = float(overlap_tol)
         self.max_events = max_events
         self.load_direction = self._load(atoms, load_direction)
-        self.last_step = dict(collisions=0, max_overlap=0.0, capped=False, seconds_hydro=0.0,
+        self.last_step = dict(collisions=0, max_overlap=0.0, capped=False,
+                              contact_force=np.zeros(3), seconds_hydro=0.0,
                               seconds_collisions=0.0, seconds_total=0.0)
         self.total_collisions = 0
         super().__init__(atoms, timestep, trajectory=trajectory, logfile=None,
@@ -162,8 +167,14 @@ class EffectiveStokesDynamics(MolecularDynamics):
                                       self.dt, self.stokes, overlap_tol=self.overlap_tol,
                                       max_events=self.max_events,
                                       load_direction=self.load_direction)
+        mob = ~fixed
+        # the contact force the fixed spheres exert on the mobile ones over the step, from
+        # eq. (1) integrated over it: int F_c dt = St dU + dx - V dt, summed over the mobile
+        # spheres (their mutual contacts cancel in pairs)
+        contact = (self.stokes * (res.velocities[mob] - u[mob]) + res.positions[mob]
+                   - atoms.positions[mob] - drive[mob] * self.dt).sum(axis=0) / self.dt
         if correction is not None:
-            res.velocities[~fixed] += correction[~fixed]
+            res.velocities[mob] += correction[mob]
         t2 = time.perf_counter()
         if not (np.isfinite(res.positions).all() and np.isfinite(res.velocities).all()):
             bad = np.flatnonzero(~(np.isfinite(res.positions).all(1)
@@ -178,7 +189,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self.total_collisions += int(res.n_collisions)
         t3 = time.perf_counter()
         self.last_step = dict(collisions=int(res.n_collisions), max_overlap=float(res.max_overlap),
-                              capped=bool(res.capped), seconds_hydro=t1 - t0,
+                              capped=bool(res.capped), contact_force=contact,
+                              seconds_hydro=t1 - t0,
                               seconds_collisions=t2 - t1, seconds_total=t3 - t0)
 
     def _drive(self, v, fixed):

@@ -1,0 +1,41 @@
+"""The fluidization curve (ase_fluidbed.analysis.fluidization) on a small bed."""
+import numpy as np
+import pytest
+
+from ase_fluidbed.analysis.fluidization import fluidization_point, minimum_fluidization
+from ase_fluidbed.scenes import bed
+
+
+@pytest.fixture(scope="module")
+def small():
+    return bed(24, 4, (12.0, 2.0, 40.0), planar=True, seed=0)
+
+
+def test_resting_bed_pressure_drop_is_darcy_and_contacts_carry_nothing(small):
+    # a packed bed at rest: the pressure drop is the drag on the held bed, linear in the
+    # flow (Stokes flow is linear), and no sphere moves, so no contact force acts
+    lo = fluidization_point(0.01, 10.0, total_time=10.0, t_start=5.0, atoms=small)
+    hi = fluidization_point(0.02, 10.0, total_time=10.0, t_start=5.0, atoms=small)
+    assert lo["pressure_drop"] > 0 and lo["pressure_drop"] < lo["weight_pressure"]
+    assert hi["pressure_drop"] / lo["pressure_drop"] == pytest.approx(2.0, rel=1e-3)
+    assert abs(lo["contact_fraction"]) < 1e-3
+    assert lo["weight_pressure"] == pytest.approx(24 / (12.0 * 2.0))
+
+
+def test_fluidized_bed_pressure_drop_is_its_weight(small):
+    # above minimum fluidization the fluid carries the bed: Delta P = weight / area plus
+    # the distributor's own drag, the mean force on the mobile spheres being zero
+    r = fluidization_point(0.5, 1.0, total_time=120.0, t_start=60.0, atoms=small)
+    bed_part = r["pressure_drop"] - r["distributor_pressure"]
+    assert bed_part == pytest.approx(r["weight_pressure"], rel=0.1)
+    assert r["E_mean"] > 1e-3
+
+
+def test_minimum_fluidization_from_a_darcy_line():
+    w = 4.0
+    curve = [dict(flow=u, stokes=10.0, pressure_drop=min(20.0 * u, w) + 0.5 * u,
+                  pressure_drop_err=0.01, distributor_pressure=0.5 * u, weight_pressure=w,
+                  preset="fast") for u in (0.05, 0.1, 0.15, 0.3, 0.4)]
+    mf = minimum_fluidization(curve)
+    assert mf["u_mf"] == pytest.approx(0.2, rel=1e-9) and mf["flows"] == [0.05, 0.1, 0.15]
+    assert minimum_fluidization(curve[3:])["u_mf"] is None
