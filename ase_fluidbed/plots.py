@@ -12,15 +12,15 @@ function                   figure  content
 plot_phase_diagram         1       phases in (u_inf, St), u_c line, transition area
 plot_snapshots             2, 3    bed snapshots (spheres of radius 1 in x--z)
 plot_energy_time           4       E(t) and the window Delta T
-plot_energy_flow           5       E-bar(u_inf) with eq. (7)
+plot_energy_flow           5       E-bar(u_inf) with eq. (6)
 plot_vh_stokes             6       V_H(St) with the transition St
 plot_energy_stokes         7       E-bar(St)
 plot_convection            8, 9    snapshot with velocity arrows
-plot_mu_flow               10      mu_e(u_inf) with eq. (12)
+plot_mu_flow               10      mu_e(u_inf) with eq. (13)
 plot_mu_stokes             11      mu_e(St)
-plot_c4c2_flow             12      C4/C2^2(u_inf) with eq. (15)
+plot_c4c2_flow             12      C4/C2^2(u_inf) with eq. (16)
 plot_c4c2_stokes           13      C4/C2^2(St)
-plot_height_stokes         14      H-bar(St) with eq. (17)
+plot_height_stokes         14      H-bar(St) with eq. (18)
 plot_ch_flow               15      C_H(u_inf), linear
 plot_velocity_distribution (III B) P(U_x) with a Gaussian of the same C2
 =========================  ======  ==================================================
@@ -139,7 +139,7 @@ def _param(fits, key, name):
 # ------------------------------------------------------------------- Fig. 1
 def plot_phase_diagram(table, fits=None):
     """Fig. 1: observed phases in the ``(u_inf, St)`` plane (fixed ●, channeling □,
-    bubbling ○, transition △), the fluidization line ``u_c`` (solid; eq. 7 fitted at
+    bubbling ○, transition △), the fluidization line ``u_c`` (solid; eq. 6 fitted at
     every ``St`` where possible, else the reference ``u_c`` as a vertical line) and the
     channel--bubble transition area (dotted: between the largest channeling ``St``
     below the smallest bubbling ``St`` at each ``u_inf``)."""
@@ -364,7 +364,7 @@ def _vs(table, xcol, ycol, ecol, *, flow=None, stokes=None, logx=False, logy=Fal
 
 def plot_energy_flow(table, fits=None, *, stokes=None, error="err"):
     """Fig. 5: ``E-bar(u_inf)`` at ``St`` = ``stokes`` (default: the fit's, else 10)
-    with the fit of eq. (7).  ``error="std"`` draws the standard deviation of ``E(t)``
+    with the fit of eq. (6).  ``error="std"`` draws the standard deviation of ``E(t)``
     as the paper's error bars, ``"err"`` the error of the mean."""
     stokes = stokes or _ref(fits, "u_c", "stokes", 10.0)
     fig, ax, x = _vs(table, "flow", "E_mean", "E_std" if error == "std" else "E_err",
@@ -415,7 +415,7 @@ def _arrhenius_curve(ax, fits, key, x, label):
 
 
 def plot_mu_flow(table, fits=None, *, stokes=None):
-    """Fig. 10: ``mu_e(u_inf)`` at ``St`` = ``stokes`` (default 10) with eq. (12);
+    """Fig. 10: ``mu_e(u_inf)`` at ``St`` = ``stokes`` (default 10) with eq. (13);
     fluidized points only (``D_p -> 0`` in the fixed phase).  Figs. 11--13 likewise."""
     stokes = stokes or _ref(fits, "epsilon", "stokes", 10.0)
     fig, ax, x = _vs(table, "flow", "mu_e", "mu_e_err", stokes=stokes, logy=True,
@@ -436,7 +436,7 @@ def plot_mu_stokes(table, fits=None, *, flow=None):
 
 
 def plot_c4c2_flow(table, fits=None, *, stokes=None):
-    """Fig. 12: ``C4/C2^2(u_inf)`` at ``St`` = ``stokes`` (default 10) with eq. (15)."""
+    """Fig. 12: ``C4/C2^2(u_inf)`` at ``St`` = ``stokes`` (default 10) with eq. (16)."""
     stokes = stokes or _ref(fits, "epsilon_prime", "stokes", 10.0)
     fig, ax, x = _vs(table, "flow", "c4c2", "c4c2_err", stokes=stokes,
                      xlabel=r"$u^\infty$  [$U_0$]", ylabel=r"$C_4 / C_2^2$",
@@ -458,7 +458,7 @@ def plot_c4c2_stokes(table, fits=None, *, flow=None):
 
 
 def plot_height_stokes(table, fits=None, *, flow=None):
-    """Fig. 14: ``H-bar(St)`` at ``u_inf`` = ``flow`` (default 0.3) with eq. (17)
+    """Fig. 14: ``H-bar(St)`` at ``u_inf`` = ``flow`` (default 0.3) with eq. (18)
     fitted to the bubbling points."""
     flow = flow or _ref(fits, "C_H", "flow", 0.3)
     fig, ax, x = _vs(table, "stokes", "H_mean", "H_err", flow=flow, logx=True,
@@ -474,7 +474,7 @@ def plot_height_stokes(table, fits=None, *, flow=None):
 
 
 def plot_ch_flow(fits):
-    """Fig. 15: ``C_H(u_inf)`` (eq. 17 at every ``u_inf``) with its straight line."""
+    """Fig. 15: ``C_H(u_inf)`` (eq. 18 at every ``u_inf``) with its straight line."""
     fig, ax = _figure()
     ax = ax[0, 0]
     vs = ((fits or {}).get("C_H") or {}).get("vs_flow") or {}
@@ -532,16 +532,16 @@ FIGURES = {
     "fig02_snapshots_channeling": "Snapshots, channeling phase (Fig. 2: St = 0.5, u∞ = 0.15)",
     "fig03_snapshots_bubbling": "Snapshots, bubbling phase (Fig. 3: St = 10, u∞ = 0.15)",
     "fig04_energy_time": "E(t) and the window ΔT (Fig. 4: St = 20, u∞ = 0.3)",
-    "fig05_energy_flow": "Ē(u∞) with eq. (7) (Fig. 5: St = 10)",
+    "fig05_energy_flow": "Ē(u∞) with eq. (6) (Fig. 5: St = 10)",
     "fig06_vh_stokes": "V_H(St) (Fig. 6: u∞ = 0.3)",
     "fig07_energy_stokes": "Ē(St) (Fig. 7: u∞ = 0.3)",
     "fig08_convection_st10": "Convection, velocity arrows (Fig. 8: u∞ = 0.3, St = 10)",
     "fig09_convection_st100": "Convection, velocity arrows (Fig. 9: u∞ = 0.3, St = 100)",
-    "fig10_mu_flow": "μ_e(u∞) with eq. (12) (Fig. 10: St = 10)",
+    "fig10_mu_flow": "μ_e(u∞) with eq. (13) (Fig. 10: St = 10)",
     "fig11_mu_stokes": "μ_e(St) (Fig. 11: u∞ = 0.3)",
-    "fig12_c4c2_flow": "C4/C2²(u∞) with eq. (15) (Fig. 12: St = 10)",
+    "fig12_c4c2_flow": "C4/C2²(u∞) with eq. (16) (Fig. 12: St = 10)",
     "fig13_c4c2_stokes": "C4/C2²(St) (Fig. 13: u∞ = 0.3)",
-    "fig14_height_stokes": "H̄(St) with eq. (17) (Fig. 14: u∞ = 0.3)",
+    "fig14_height_stokes": "H̄(St) with eq. (18) (Fig. 14: u∞ = 0.3)",
     "fig15_ch_flow": "C_H(u∞) (Fig. 15)",
     "fig16_velocity_distribution": "P(U_x) (Sec. III B: u∞ = 0.3, St = 10)",
 }

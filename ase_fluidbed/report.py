@@ -27,13 +27,13 @@ from .analysis.fits import FIT_KEYS, PAPER, fit_all
 from .analysis.summary import read_table
 
 LABELS = {
-    "u_c": ("u_c (eq. 7)", "U0"),
-    "A_E": ("A_E (eq. 7)", "U0"),
+    "u_c": ("u_c (eq. 6)", "U0"),
+    "A_E": ("A_E (eq. 6)", "U0"),
     "st_transition": ("St of the channel–bubble transition at u∞ = 0.3 (Fig. 6)", ""),
-    "epsilon": ("ε of μ_e ∝ exp(ε/u∞) (eq. 12)", "U0"),
-    "epsilon_prime": ("ε′ of C4/C2² ∝ exp(ε′/u∞) (eq. 15)", "U0"),
-    "C_H": ("C_H of H̄ = C_H ln St + D_H (eq. 17)", "a"),
-    "D_H": ("D_H of H̄ = C_H ln St + D_H (eq. 17)", "a"),
+    "epsilon": ("ε of μ_e ∝ exp(ε/u∞) (eq. 13)", "U0"),
+    "epsilon_prime": ("ε′ of C4/C2² ∝ exp(ε′/u∞) (eq. 16)", "U0"),
+    "C_H": ("C_H of H̄ = C_H ln St + D_H (eq. 18)", "a"),
+    "D_H": ("D_H of H̄ = C_H ln St + D_H (eq. 18)", "a"),
 }
 
 
@@ -124,7 +124,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     stokes_ref, flow_ref : float
         Reference ``St`` (10) and ``u_inf`` (0.3) of the paper's figures.
     energy_method : {"fluidized", "piecewise"}
-        How eq. (7) treats fixed-phase points (:func:`~ase_fluidbed.analysis.fits.fit_energy_flow`).
+        How eq. (6) treats fixed-phase points (:func:`~ase_fluidbed.analysis.fits.fit_energy_flow`).
     figures : bool
         Draw the figures (default True).
 
@@ -195,7 +195,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         L.append(f"C_H(u∞): {ch.get('reason')}.\n")
     by = fits["u_c"].get("by_stokes") or []
     if by:
-        L.append("u_c and A_E at every St (eq. 7; the paper finds u_c independent of St): "
+        L.append("u_c and A_E at every St (eq. 6; the paper finds u_c independent of St): "
                  + "; ".join(f"St {b['stokes']:g}: u_c = {_fmt(b['u_c'], b['u_c_err'])}, "
                              f"A_E = {_fmt(b['A_E'], b['A_E_err'])}" for b in by) + ".\n")
     L += _methods(t)
@@ -249,8 +249,8 @@ def _methods(t):
         f"{first('settings.analysis.phase.fixed_floor', '1e-06')} U0²); otherwise bubbling if "
         f"V_H ≥ {first('settings.analysis.phase.vh_threshold', '0.05')} a², else channeling.",
         "- **Fits** (`analysis.fits`): `curve_fit` with the point errors as σ "
-        "(absolute), errors from the covariance inflated by √(χ²/dof) when > 1; eq. 7 on "
-        "the fluidized points; Arrhenius fits on fluidized points; eq. 17 on bubbling "
+        "(absolute), errors from the covariance inflated by √(χ²/dof) when > 1; eq. 6 on "
+        "the fluidized points; Arrhenius fits on fluidized points; eq. 18 on bubbling "
         "points (natural log); transition St where V_H crosses the geometric mean of its "
         "channeling and bubbling plateaus (interpolated in log–log; error = Monte-Carlo "
         "over V_H errors ⊕ grid spacing/√12 in ln St).\n",

@@ -1,10 +1,10 @@
 """Fits of the paper's laws to a table of runs, with covariance errors (Sec. III--IV).
 
 =======================================  =============================================
-:func:`fit_energy_flow`                  eq. (7)  ``E-bar = A_E (u_inf - u_c)`` above ``u_c``
-:func:`fit_arrhenius`                    eq. (12) ``mu_e ∝ exp(eps/u_inf)``;
-                                         eq. (15) ``C4/C2^2 ∝ exp(eps'/u_inf)``
-:func:`fit_log_height`                   eq. (17) ``H-bar = C_H ln St + D_H`` (bubbling)
+:func:`fit_energy_flow`                  eq. (6)  ``E-bar = A_E (u_inf - u_c)`` above ``u_c``
+:func:`fit_arrhenius`                    eq. (13) ``mu_e ∝ exp(eps/u_inf)``;
+                                         eq. (16) ``C4/C2^2 ∝ exp(eps'/u_inf)``
+:func:`fit_log_height`                   eq. (18) ``H-bar = C_H ln St + D_H`` (bubbling)
 :func:`fit_linear`                       ``C_H(u_inf)`` linear (Fig. 15)
 :func:`transition_stokes`                ``St`` of the channel--bubble transition from
                                          ``V_H(St)`` (Fig. 6)
@@ -25,7 +25,7 @@ largest ``|y|`` so that no single point gets an absurd weight.  A fit needs more
 than parameters (``dof >= 1``); otherwise the result carries ``value=None`` (or the
 exactly determined value with ``error=None``) and a ``reason`` -- never a placeholder.
 
-Logarithms are natural: the paper rewrites eq. (17) as ``St = exp((H-bar - D_H)/C_H)``
+Logarithms are natural: the paper rewrites eq. (18) as ``St = exp((H-bar - D_H)/C_H)``
 (eq. 18), so ``log`` there is ``ln``.
 """
 from __future__ import annotations
@@ -42,7 +42,7 @@ PAPER = {
     "u_c": {"value": None, "error": None,
             "note": "not stated numerically; Fig. 1 draws the u_c line (independent of St)"},
     "A_E": {"value": None, "error": None,
-            "note": "not stated numerically (eq. 7, depends on St; Fig. 5 at St = 10)"},
+            "note": "not stated numerically (eq. 6, depends on St; Fig. 5 at St = 10)"},
     "st_transition": {"value": 5.0, "error": None,
                       "note": "'transition is observed around St = 5' (Fig. 6, u_inf = 0.3)"},
     "epsilon": {"value": 0.113, "error": 0.017, "note": "Fig. 10, St = 10"},
@@ -193,22 +193,22 @@ def _curve_fit(name, model, func, x, y, yerr, p0, names, *, bounds=(-np.inf, np.
 
 # ---------------------------------------------------------------------- models
 def linear_above(u, A_E, u_c):
-    """Eq. (7) on the fluidized side only: ``A_E (u - u_c)``."""
+    """Eq. (6) on the fluidized side only: ``A_E (u - u_c)``."""
     return A_E * (np.asarray(u, float) - u_c)
 
 
 def piecewise_energy(u, A_E, u_c):
-    """Full eq. (7): ``0`` for ``u < u_c``, ``A_E (u - u_c)`` above."""
+    """Full eq. (6): ``0`` for ``u < u_c``, ``A_E (u - u_c)`` above."""
     return A_E * np.clip(np.asarray(u, float) - u_c, 0.0, None)
 
 
 def arrhenius(u, A, eps):
-    """Eqs. (12)/(15): ``A exp(eps / u)``."""
+    """Eqs. (13)/(16): ``A exp(eps / u)``."""
     return A * np.exp(eps / np.asarray(u, float))
 
 
 def log_height(st, C_H, D_H):
-    """Eq. (17): ``C_H ln(St) + D_H``."""
+    """Eq. (18): ``C_H ln(St) + D_H``."""
     return C_H * np.log(np.asarray(st, float)) + D_H
 
 
@@ -225,7 +225,7 @@ def proportional(x, slope):
 # ------------------------------------------------------------------------ fits
 def fit_energy_flow(flow, E_mean, E_err=None, phase=None, *, method="fluidized",
                     condition=None):
-    """Fit eq. (7), ``E-bar(u_inf) = A_E (u_inf - u_c)`` for ``u_inf > u_c``.
+    """Fit eq. (6), ``E-bar(u_inf) = A_E (u_inf - u_c)`` for ``u_inf > u_c``.
 
     Parameters
     ----------
@@ -287,7 +287,7 @@ def fit_energy_flow(flow, E_mean, E_err=None, phase=None, *, method="fluidized",
 
 
 def fit_arrhenius(flow, y, yerr=None, *, name="arrhenius", param="eps", condition=None):
-    """Fit ``y = A exp(eps / u_inf)`` (eq. 12 for ``mu_e``, eq. 15 for ``C4/C2^2``).
+    """Fit ``y = A exp(eps / u_inf)`` (eq. 13 for ``mu_e``, eq. 16 for ``C4/C2^2``).
 
     The starting point comes from a straight line of ``ln y`` against ``1/u_inf`` over
     the positive points; the fit itself is on ``y`` (so points with ``y <= 0``, possible
@@ -323,7 +323,7 @@ def fit_arrhenius(flow, y, yerr=None, *, name="arrhenius", param="eps", conditio
 
 
 def fit_log_height(stokes, H_mean, H_err=None, *, condition=None):
-    """Fit eq. (17), ``H-bar(St) = C_H ln(St) + D_H`` (pass bubbling points only).
+    """Fit eq. (18), ``H-bar(St) = C_H ln(St) + D_H`` (pass bubbling points only).
 
     Parameters
     ----------
@@ -575,7 +575,7 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
         return {"value": None, "error": None, "reason": reason, "condition": cond,
                 "n_points": 0}
 
-    # --- eq. 7 at every St, reference at stokes_ref
+    # --- eq. 6 at every St, reference at stokes_ref
     counts = {}
     by_st = []
     for s in stokes_vals:
@@ -601,7 +601,7 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
         fits["u_c"] = r.entry("u_c", {"by_stokes": by_st})
         fits["A_E"] = r.entry("A_E")
 
-    # --- eqs. 12 and 15 at stokes_ref, fluidized points
+    # --- eqs. 13 and 16 at stokes_ref, fluidized points
     for key, ycol, name in (("epsilon", "mu_e", "mu_flow"),
                             ("epsilon_prime", "c4c2", "c4c2_flow")):
         cnt = {s: int((at_st(s) & fl & np.isfinite(col[ycol])).sum()) for s in stokes_vals}
@@ -633,7 +633,7 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
         results["transition"] = r
         fits["st_transition"] = r.entry("st_transition")
 
-    # --- eq. 17 at every u_inf (bubbling points), reference at flow_ref
+    # --- eq. 18 at every u_inf (bubbling points), reference at flow_ref
     ch_rows = []
     cnt = {}
     for u in flow_vals:
