@@ -80,3 +80,37 @@ def test_to_universe_types_and_a_lammps_dump(tmp_path):
     u = mda.Universe(str(dump), format="LAMMPSDUMP")
     lam = BedObservables(u, mobile=~fixed).run().results     # a dump marks no fixed mask
     np.testing.assert_allclose(lam.height, H, rtol=1e-5)
+
+
+def test_planar_rdf_and_diffusion_equal_the_array_kernels(tmp_path):
+    from ase_fluidbed.analysis import PlanarRDF, ZeroFrequencyDiffusion
+    from ase_fluidbed.analysis.structure import rdf_planar
+    from ase_fluidbed.analysis.timeseries import as_trajectory, zero_frequency_diffusion
+
+    path, E, H, fixed = _bed_file(tmp_path)
+    u = mda.Universe(str(path))
+    tr = as_trajectory(path)
+    g = PlanarRDF(u, nbins=40).run().results
+    # MDAnalysis holds float32 coordinates: the reference bins the same numbers
+    x32 = tr.positions[:, ~fixed].astype(np.float32).astype(float)
+    ref = rdf_planar(x32, tr.box, nbins=40)
+    np.testing.assert_allclose(g.rdf, ref.g, rtol=1e-5, atol=1e-6)
+    d = ZeroFrequencyDiffusion(u).run().results
+    dref = zero_frequency_diffusion(tr.times, tr.velocities, ~fixed, positions=tr.positions)
+    assert d.D_p == pytest.approx(dref.D_p, rel=1e-5)
+
+
+def test_diffusion_of_independent_random_walkers_in_3d():
+    # a process with a known answer: velocities white noise of variance s^2 per
+    # component, sampled every h, integrate to D = s^2 h / 2 per dimension
+    from ase_fluidbed.analysis import ZeroFrequencyDiffusion
+
+    rng = np.random.default_rng(5)
+    n, t, h, s = 200, 400, 0.5, 0.4
+    v = rng.normal(0, s, (t, n, 3)).astype(np.float32)
+    x = np.cumsum(v * h, axis=0).astype(np.float32)
+    u = mda.Universe.empty(n, trajectory=False)
+    u.load_new(x, format=MemoryReader, velocities=v, order="fac", dt=h)
+    res = ZeroFrequencyDiffusion(u, components=(0, 1, 2)).run().results
+    assert res.D_p == pytest.approx(s * s * h / 2, rel=0.08)
+    assert abs(res.D_p - s * s * h / 2) < 4 * res.error

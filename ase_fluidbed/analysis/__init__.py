@@ -1,14 +1,15 @@
 """Analysis of fluidized-bed runs: observables, diffusion, structure."""
 from .observables import kinetic_energy, mean_height
 
-__all__ = ["kinetic_energy", "mean_height", "BedObservables"]
+__all__ = ["kinetic_energy", "mean_height", "BedObservables", "PlanarRDF",
+           "ZeroFrequencyDiffusion"]
 
 
 def __getattr__(name):
     # MDAnalysis is imported only when its analyses are asked for
-    if name == "BedObservables":
-        from .mda import BedObservables
-        return BedObservables
+    if name in ("BedObservables", "PlanarRDF", "ZeroFrequencyDiffusion"):
+        from . import mda
+        return getattr(mda, name)
     raise AttributeError(f"module 'ase_fluidbed.analysis' has no attribute {name!r}")
 
 # Time series, statistics, phases, fits and run summaries (paper Sec. III--IV).

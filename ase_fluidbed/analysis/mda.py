@@ -104,3 +104,95 @@ class BedObservables(AnalysisBase):
         self.results.E_mean, self.results.E_err = e.mean, e.error
         self.results.H_mean, self.results.H_err = h.mean, h.error
         self.results.V_H = float(np.var(self.results.height))
+
+
+class _Collect(AnalysisBase):
+    """Collects the selected spheres' positions (and velocities) frame by frame."""
+
+    def __init__(self, universe_or_atomgroup, mobile=None, **kwargs):
+        ag = universe_or_atomgroup.atoms
+        super().__init__(ag.universe.trajectory, **kwargs)
+        self.mobile = _select(ag, mobile)
+        if self.mobile.n_atoms < 2:
+            raise ValueError("need at least 2 selected spheres")
+
+    def _prepare(self):
+        n = self.mobile.n_atoms
+        self._pos = np.empty((self.n_frames, n, 3))
+        self._vel = np.full((self.n_frames, n, 3), np.nan)
+        self._times = np.empty(self.n_frames)
+        self._box = None
+
+    def _single_frame(self):
+        i = self._frame_index
+        self._pos[i] = self.mobile.positions
+        if self._ts.has_velocities:
+            self._vel[i] = self.mobile.velocities
+        self._times[i] = self._ts.time
+        if self._box is None and self._ts.dimensions is not None:
+            self._box = np.asarray(self._ts.dimensions[:3], float)
+
+
+class PlanarRDF(_Collect):
+    """In-plane pair distribution ``g(r)`` of a planar bed (x-z plane), averaged over frames.
+
+    Wraps :func:`~ase_fluidbed.analysis.structure.rdf_planar` (2D minimum image in the
+    periodic x-z cell, ideal-gas normalisation ``N (N-1) / A`` per frame).
+
+    Parameters
+    ----------
+    universe_or_atomgroup : MDAnalysis.Universe or AtomGroup
+    mobile : AtomGroup, str, array_like of bool, optional
+        Spheres counted (module docstring for the default).
+    r_max : float, optional
+        Largest distance [a] (default ``min(Lx, Lz) / 2``).
+    nbins : int
+
+    Attributes
+    ----------
+    results.bins, results.rdf, results.sigma : ndarray, shape (nbins,)
+        Bin centres [a], ``g(r)`` and its frame-to-frame standard error.
+    """
+
+    def __init__(self, universe_or_atomgroup, mobile=None, *, r_max=None, nbins=100, **kwargs):
+        super().__init__(universe_or_atomgroup, mobile, **kwargs)
+        self.r_max, self.nbins = r_max, int(nbins)
+
+    def _conclude(self):
+        from .structure import rdf_planar
+
+        if self._box is None:
+            raise ValueError("the trajectory has no periodic box: g(r) needs one")
+        res = rdf_planar(self._pos, self._box, r_max=self.r_max, nbins=self.nbins)
+        self.results.bins, self.results.rdf, self.results.sigma = res.r, res.g, res.sigma
+
+
+class ZeroFrequencyDiffusion(_Collect):
+    """``D_p`` from the zero-frequency velocity spectrum (paper Sec. III B), per component.
+
+    Wraps :func:`~ase_fluidbed.analysis.timeseries.zero_frequency_diffusion` over the
+    frames analysed (pass the developed part: ``run(start=...)``); needs velocities.
+
+    Attributes
+    ----------
+    results.D_p, results.error : float
+        Per-dimension ``D_p`` [a U0] and its error.
+    results.per_component : dict
+        ``{"x": D_x, "z": D_z, ...}``.
+    """
+
+    def __init__(self, universe_or_atomgroup, mobile=None, *, components="auto",
+                 remove_drift="com", **kwargs):
+        super().__init__(universe_or_atomgroup, mobile, **kwargs)
+        self.components, self.remove_drift = components, remove_drift
+
+    def _conclude(self):
+        from .timeseries import zero_frequency_diffusion
+
+        if np.isnan(self._vel).any():
+            raise ValueError("the trajectory has no velocities: D_p needs them")
+        d = zero_frequency_diffusion(self._times, self._vel, positions=self._pos,
+                                     components=self.components,
+                                     remove_drift=self.remove_drift)
+        self.results.D_p, self.results.error = d.D_p, d.error
+        self.results.per_component = dict(d.per_component)
