@@ -146,6 +146,9 @@ def mobility_matrix(positions, cell=None, *, tol=1e-10, xi=None):
 class HydroSettings:
     """Every approximation knob of the hydrodynamics, validated at construction.
 
+    The functional API keeps its own tight defaults and knows nothing of the presets of
+    :mod:`ase_fluidbed.presets` (which configure the ASE calculator and the dynamics).
+
     Attributes
     ----------
     tol : float
@@ -241,6 +244,8 @@ def assemble_resistance(positions, cell, settings, comps, far_inverse=None, over
 
 def resistance_matrix(positions, cell=None, *, tol=1e-10, lubrication=True, **knobs):
     """Stokesian-dynamics resistance ``R = (M^inf)^-1 + R_lub`` (paper eq. A6).
+
+    Tight defaults (Ewald ``tol=1e-10``), independent of the calculator's presets.
 
     Parameters
     ----------
@@ -731,6 +736,8 @@ class TerminalVelocitySolver:
 def terminal_velocities(positions, cell, fixed, *, flow=0.0, tol=1e-10, lubrication=True,
                         **knobs):
     """Terminal velocities ``V`` of eq. (2): ``V_M = u + R_MM^-1 (R_MF u + F_g)`` (eq. A8).
+
+    Tight defaults (Ewald ``tol=1e-10``), independent of the calculator's presets.
 
     Parameters
     ----------
