@@ -86,6 +86,7 @@ class EffectiveStokesDynamics(MolecularDynamics):
                             "relaxation time of eq. (1) [a/U0])")
         if atoms.calc is None:
             raise ValueError("atoms has no calculator: attach a StokesianCalculator first")
+        self._check_constraints(atoms)
         timestep, integrator = self._preset_defaults(atoms.calc, timestep, integrator)
         timestep = float(timestep)
         stokes = float(stokes)
@@ -118,6 +119,19 @@ class EffectiveStokesDynamics(MolecularDynamics):
             logger = FluidBedLogger(self, logfile)
             self.attach(logger, loginterval)
             self._fluidbed_logger = logger
+            self.closelater(logger)  # closed with the dynamics (close() / context manager)
+
+    @staticmethod
+    def _check_constraints(atoms):
+        # the dynamics moves spheres itself (positions set without apply_constraint):
+        # FixAtoms is what it understands (the fixed spheres); anything else would be
+        # silently ignored
+        from ase.constraints import FixAtoms
+
+        other = [type(c).__name__ for c in atoms.constraints if not isinstance(c, FixAtoms)]
+        if other:
+            raise ValueError(f"EffectiveStokesDynamics honours only FixAtoms (the fixed "
+                             f"spheres); remove the constraint(s) {other}")
 
     @staticmethod
     def _preset_defaults(calc, timestep, integrator):
@@ -334,5 +348,11 @@ class FluidBedLogger:
         self.file.flush()
 
     def close(self):
-        if self._own:
+        if self._own and not self.file.closed:
             self.file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -159,3 +159,20 @@ def test_linear_v_in_the_overdamped_limit_beats_frozen_v():
     errs, _ = _orders("linear", 0.0)
     frozen, _ = _orders("frozen", 0.0)
     assert np.all(np.array(errs) < 0.25 * np.array(frozen)), (errs, frozen)
+
+
+def test_logger_file_closes_with_the_dynamics(tmp_path):
+    atoms = lone_sphere()
+    with EffectiveStokesDynamics(atoms, stokes=1.0, logfile=str(tmp_path / "log")) as dyn:
+        dyn.run(3)
+    assert dyn._fluidbed_logger.file.closed
+    assert len((tmp_path / "log").read_text().splitlines()) == 5   # header + 4 lines
+
+
+def test_constraints_other_than_fixatoms_are_refused():
+    from ase.constraints import FixCartesian
+
+    atoms = lone_sphere()
+    atoms.set_constraint(FixCartesian(0, mask=[True, False, False]))
+    with pytest.raises(ValueError, match="only FixAtoms"):
+        EffectiveStokesDynamics(atoms, stokes=1.0)
