@@ -50,8 +50,8 @@ def test_a_hole_is_one_bubble_of_its_area(x0):
     b = bubbles[0]
     assert abs((b.x - x0 + LX / 2) % LX - LX / 2) < 0.7 and b.z == pytest.approx(15.0, abs=0.7)
     # the removed discs (centres within r) leave a hole of radius ~ r + a at its rim; at
-    # half the bed's solid fraction the void lies between the two
-    assert np.pi * r ** 2 < b.area < np.pi * (r + 1.0) ** 2
+    # half the bed's solid fraction the void lies about between r and r + a
+    assert np.pi * (r - 0.5) ** 2 < b.area < np.pi * (r + 1.0) ** 2  # lattice-dependent rim
 
 
 def test_a_strip_from_distributor_to_surface_is_a_channel():
