@@ -82,6 +82,14 @@ def diffusion_x(traj, t_start, t_end, n_blocks=5):
     return float(whole), float(np.std(parts, ddof=1) / np.sqrt(n_blocks))
 
 
+def void_summary(traj, t_start, t_end):
+    """Bubble and channel statistics (:func:`ase_fluidbed.analysis.voids.void_statistics`)."""
+    from ase_fluidbed.analysis.voids import void_statistics
+
+    v = void_statistics(traj, t_start=t_start, t_end=t_end, every=2)
+    return {k: float(x) for k, x in v.items() if np.isscalar(x)}
+
+
 def run_case(name, flow, stokes, seed, total=TOTAL, t_start=T_START, sample=SAMPLE):
     """Run one case (resuming its checkpoint) and write its summary JSON; returns it."""
     from ase_fluidbed.analysis.summary import summarize_run
@@ -110,6 +118,7 @@ def run_case(name, flow, stokes, seed, total=TOTAL, t_start=T_START, sample=SAMP
                             window=(t_start, total), seconds=res["seconds"])
     summary.pop("settings", None)
     summary["D_x"], summary["D_x_err"] = diffusion_x(run_dir / "trajectory.h5md", t_start, total)
+    summary["voids"] = void_summary(run_dir / "trajectory.h5md", t_start, total)
     record = dict(case=settings, summary=summary, seconds=res["seconds"],
                   seconds_total=time.perf_counter() - t0, steps=res["steps"],
                   collisions=res["collisions"])
@@ -130,18 +139,21 @@ def main(argv=None):
     ap.add_argument("--total", type=float, default=TOTAL)
     ap.add_argument("--t-start", type=float, default=T_START)
     ap.add_argument("--add-dx", action="store_true",
-                    help="add D_x to finished summaries that lack it (from runs/accuracy/)")
+                    help="add D_x and the void statistics to finished summaries that lack "
+                         "them (from the trajectories in runs/accuracy/)")
     args = ap.parse_args(argv)
     if args.add_dx:
         for f in sorted(OUT_ROOT.glob("*/*.json")):
             rec = json.loads(f.read_text())
-            if "D_x" in rec["summary"]:
+            if "D_x" in rec["summary"] and "voids" in rec["summary"]:
                 continue
             c = rec["case"]
             traj = RUN_ROOT / c["setting"] / case_name(c["flow"], c["stokes"], c["seed"]) / \
                 "trajectory.h5md"
-            rec["summary"]["D_x"], rec["summary"]["D_x_err"] = diffusion_x(
-                traj, c["t_start"], c["total_time"])
+            if "D_x" not in rec["summary"]:
+                rec["summary"]["D_x"], rec["summary"]["D_x_err"] = diffusion_x(
+                    traj, c["t_start"], c["total_time"])
+            rec["summary"]["voids"] = void_summary(traj, c["t_start"], c["total_time"])
             f.write_text(json.dumps(rec, indent=1, default=float))
             print(f, rec["summary"]["D_x"], rec["summary"]["D_x_err"])
         return

@@ -44,6 +44,10 @@ OBSERVABLES = (("E_mean", "E_err", "Ē", 0.03), ("H_mean", "H_err", "H̄", 0.03)
                ("V_H", "V_H_err", "V_H", 0.20), ("c4c2", "c4c2_err", "C4/C2²", 0.20),
                ("D_x", "D_x_err", "D_x", 0.20))
 POINTS = ((0.3, 10.0), (0.3, 1.0), (0.15, 10.0))
+# void statistics (analysis.voids): compared too, outside the pass criterion (no in-run
+# error: the seed scatter is their error)
+STRUCTURE = (("bubble_rate", "bubbles per a/U0"), ("rise_velocity", "rise velocity [U0]"),
+             ("bubble_area", "bubble area [a²]"), ("bubbles_per_frame", "bubbles per frame"))
 STATES = {"developed": dict(flow=0.3, stokes=10.0), "settled": dict(flow=0.05, stokes=10.0)}
 ACCURACY = RESULTS / "accuracy"
 
@@ -186,6 +190,28 @@ def compare(runs, setting, base="paper", points=POINTS):
     return out
 
 
+def structure(runs, setting, base="paper", points=POINTS):
+    """Void statistics of ``setting`` and ``base`` per point: mean over seeds +- scatter."""
+    rows = []
+    for pt in points:
+        a, b = runs.get(setting, {}).get(pt), runs.get(base, {}).get(pt)
+        if not a or not b:
+            continue
+        for key, label in STRUCTURE:
+            va = [s["voids"][key] for s in a if "voids" in s]
+            vb = [s["voids"][key] for s in b if "voids" in s]
+            if len(va) < 2 or len(vb) < 2:
+                continue
+            ma, mb = float(np.mean(va)), float(np.mean(vb))
+            ea = float(np.std(va, ddof=1) / np.sqrt(len(va)))
+            eb = float(np.std(vb, ddof=1) / np.sqrt(len(vb)))
+            sd = float(np.hypot(ea, eb))
+            rows.append(dict(flow=pt[0], stokes=pt[1], observable=label, value=ma, error=ea,
+                             n=len(va), base=mb, base_error=eb, base_n=len(vb),
+                             z=(ma - mb) / sd if sd > 0 else float("nan")))
+    return rows
+
+
 def accuracy(runs):
     settings = [s for s in runs if s != "paper" and not s.startswith("lub")]
     table = {s: compare(runs, s) for s in settings}
@@ -237,6 +263,16 @@ def markdown(result):
                                  f"{_fmt(r['value'])} | {_fmt(r['base'])} | "
                                  f"{100 * r['relative']:+.1f} %{flag} | {r['z']:+.1f} |")
                 lines.append("")
+    for s, rows in (result.get("structure") or {}).items():
+        if not rows:
+            continue
+        lines += ["", f"## Bubbles (analysis.voids): `{s}` against paper", "",
+                  "Not part of the pass criterion (errors from the seed scatter alone).", "",
+                  f"| u∞, St | observable | {s} | paper | z |", "|---|---|---|---|---|"]
+        for r in rows:
+            lines.append(f"| {r['flow']:g}, {r['stokes']:g} | {r['observable']} | "
+                         f"{r['value']:.3g} ± {r['error']:.2g} ({r['n']}) | {r['base']:.3g} ± "
+                         f"{r['base_error']:.2g} ({r['base_n']}) | {r['z']:+.1f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -291,7 +327,8 @@ def main(argv=None):
     path = RESULTS / "bench_throughput.json"
     old = json.loads(path.read_text()) if path.exists() else {}
     table, lub = accuracy(runs)
-    result = dict(old, accuracy=table, lubrication=lub)
+    result = dict(old, accuracy=table, lubrication=lub,
+                  structure={s: structure(runs, s) for s in table})
     if not args.accuracy_only:
         names = ["fast", "paper", "reference"] + [s for s in table if s not in ("fast",)]
         result.update(machine=machine(), cholesky_s=cholesky_unit(), throughput={})
