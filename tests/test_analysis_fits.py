@@ -6,9 +6,12 @@ from ase_fluidbed.analysis.fits import (FIT_KEYS, fit_all, fit_arrhenius, fit_en
                                         fit_linear, fit_log_height, transition_stokes)
 
 
-def within(res, name, true, k=3.0):
+def within(res, name, true, k=3.0, rel=0.25):
+    """The fit recovers ``true`` within ``k`` sigma *and* sigma is a useful error bar
+    (at most ``rel`` of the true value): a huge sigma must not make any answer pass."""
     v, e = res.params[name], res.errors[name]
     assert e is not None and e > 0
+    assert e <= rel * abs(true), f"{name}: sigma {e} too large to test against {true}"
     assert abs(v - true) < k * e, f"{name}: {v} ± {e}, true {true}"
 
 
@@ -49,7 +52,7 @@ def test_arrhenius_recovers_epsilon_for_mu_and_for_signed_c4c2():
     y2n[-1] = -0.01
     r2 = fit_arrhenius(u, y2n, e2, param="epsilon_prime")
     assert r2.ok
-    within(r2, "epsilon_prime", eps2, k=4)
+    within(r2, "epsilon_prime", eps2, k=4, rel=0.5)   # noisy near-zero data: a looser bar
 
 
 def test_log_height_natural_log_recovers_paper_values():
