@@ -14,7 +14,7 @@ import time
 import numpy as np
 from ase.md.md import MolecularDynamics
 
-from .analysis.observables import kinetic_energy, mean_height
+from .observables import kinetic_energy, mean_height
 from .collisions import advance_with_collisions, as_load_direction
 from .integrators import limited_slope, linear_drive_weights
 from .presets import INTEGRATORS
@@ -318,7 +318,7 @@ class FluidBedLogger:
     """Log line per call in reduced units: time, E, H, collisions, overlap, seconds/step.
 
     ``E`` and ``H`` are the paper's kinetic energy per sphere and mean height of the
-    mobile spheres (:mod:`ase_fluidbed.analysis.observables`).  ASE's ``MDLogger``
+    mobile spheres (:mod:`ase_fluidbed.observables`).  ASE's ``MDLogger``
     prints ps and K, which mean nothing here.
     """
 

@@ -183,7 +183,7 @@ def settle(atoms, *, stokes=0.1, timestep=0.05, max_time=200.0, energy_tol=1e-8,
     consecutive steps (one time unit) or ``max_time`` [a/U0] has passed.  Velocities are
     zeroed at the end.  Returns the simulated time.
     """
-    from .analysis.observables import kinetic_energy
+    from .observables import kinetic_energy
     from .calculator import StokesianCalculator
     from .dynamics import EffectiveStokesDynamics
     from .spheres import fixed_mask

@@ -39,8 +39,8 @@ def bed_observables(positions, velocities, mobile):
     H : float
         Mean height ``z`` of the mobile spheres, units of ``a`` (NaN if none).
     """
-    # one definition of E and H in the package: analysis.observables (paper Sec. III A)
-    from ..analysis.observables import kinetic_energy, mean_height
+    # one definition of E and H in the package: ase_fluidbed.observables (paper Sec. III A)
+    from ..observables import kinetic_energy, mean_height
 
     mobile = np.asarray(mobile, bool)
     if not mobile.any():          # e.g. a distributor-only scene: no warning, just NaN
