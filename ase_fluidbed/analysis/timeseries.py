@@ -119,51 +119,11 @@ def load_trajectory(path, frames=None):
     FileNotFoundError, OSError, ValueError
         Missing or unreadable file, or no frames.
     """
-    import json
+    from ..io.h5md import read_h5md_arrays
 
-    from ..io.h5md import GROUP, _inspect, _open_for_read
-
-    path = os.fspath(path)
-    with _open_for_read(path) as f:
-        lay = _inspect(f, path)
-        n = lay.n_frames
-        if n == 0:
-            raise ValueError(f"{path}: holds no frame")
-        g = f[GROUP] if GROUP in f else f["particles"][list(f["particles"])[0]]
-        if frames is None:
-            sel = slice(0, n)
-        elif isinstance(frames, slice):
-            sel = slice(*frames.indices(n))
-        elif np.isscalar(frames):
-            i = int(frames) % n
-            sel = slice(i, i + 1)
-        else:
-            idx = np.asarray(frames, int) % n
-            uniq, inv = np.unique(idx, return_inverse=True)
-            sel = (uniq, inv)
-
-        def take(name):
-            ds = g[name]
-            if isinstance(sel, slice):
-                return np.asarray(ds[sel])
-            return np.asarray(ds[sel[0].tolist()])[sel[1]]
-
-        pos = take("position/value").astype(float)
-        vel = take("velocity/value").astype(float) if "velocity" in g else np.zeros_like(pos)
-        t = take("position/time").astype(float)
-        steps = take("position/step") if "step" in g["position"] else None
-        box = None
-        if "box" in g and "edges" in g["box"]:
-            b = np.asarray(g["box/edges/value"][n - 1], float)
-            box = np.diag(b) if b.shape == (3, 3) else b
-        meta = None
-        if "parameters" in f and "metadata" in f["parameters"].attrs:
-            try:
-                meta = json.loads(f["parameters"].attrs["metadata"])
-            except (TypeError, ValueError):
-                meta = None
-    return Trajectory(t, pos, vel, ~np.asarray(lay.fixed, bool), np.asarray(lay.radius),
-                      box, steps, meta)
+    d = read_h5md_arrays(path, frames)
+    return Trajectory(d["times"], d["positions"], d["velocities"], ~d["fixed"], d["radius"],
+                      d["box"], d["steps"], d["metadata"])
 
 
 def as_trajectory(source):

@@ -18,8 +18,8 @@ MDAnalysis is imported only by the functions that need it.
 """
 from .checkpoint import read_checkpoint, restore_checkpoint, write_checkpoint
 from .extxyz import write_extxyz
-from .h5md import (H5MDWriter, h5md_frame_count, read_h5md, read_h5md_metadata,
-                   read_h5md_observables, truncate_h5md)
+from .h5md import (H5MDWriter, h5md_fixed_mask, h5md_frame_count, read_h5md,
+                   read_h5md_arrays, read_h5md_metadata, read_h5md_observables, truncate_h5md)
 from .lammps import read_lammps_data, read_lammps_dump, write_lammps_data, write_lammps_dump
 from .mdanalysis import to_universe
 
@@ -28,6 +28,8 @@ __all__ = [
     "read_h5md",
     "read_h5md_metadata",
     "h5md_frame_count",
+    "h5md_fixed_mask",
+    "read_h5md_arrays",
     "read_h5md_observables",
     "truncate_h5md",
     "write_checkpoint",

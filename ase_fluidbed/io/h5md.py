@@ -697,6 +697,73 @@ def read_h5md(path, index=-1):
     return out[0] if single else out
 
 
+def read_h5md_arrays(path, frames=None):
+    """Whole-trajectory arrays of an H5MD file (the analysis layer reads files this way).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        File written by :class:`H5MDWriter` (any other H5MD ``/particles/<group>`` is
+        read too, with no fixed spheres and radius 1 where it lacks ``fixed``/``radius``).
+    frames : slice, int or sequence of int, optional
+        Frames to read (default all).  A slice is read as a hyperslab (fast).
+
+    Returns
+    -------
+    dict
+        ``times`` (F,) [a/U0], ``positions`` (F, N, 3) [a] (unwrapped), ``velocities``
+        (F, N, 3) [U0] (zeros when the file has none), ``fixed`` (N,) bool, ``radius``
+        (N,) [a], ``box`` (3,) [a] or None, ``steps`` (F,) or None, ``metadata`` (dict or
+        None).
+
+    Raises
+    ------
+    FileNotFoundError, OSError, ValueError
+        Missing or unreadable file, or no frames.
+    """
+    path = os.fspath(path)
+    with _open_for_read(path) as f:
+        lay = _inspect(f, path)
+        n = lay.n_frames
+        if n == 0:
+            raise ValueError(f"{path}: holds no frame")
+        g = f[GROUP] if GROUP in f else f["particles"][list(f["particles"])[0]]
+        if frames is None:
+            sel = slice(0, n)
+        elif isinstance(frames, slice):
+            sel = slice(*frames.indices(n))
+        elif np.isscalar(frames):
+            i = int(frames) % n
+            sel = slice(i, i + 1)
+        else:
+            idx = np.asarray(frames, int) % n
+            uniq, inv = np.unique(idx, return_inverse=True)
+            sel = (uniq, inv)
+
+        def take(name):
+            ds = g[name]
+            if isinstance(sel, slice):
+                return np.asarray(ds[sel])
+            return np.asarray(ds[sel[0].tolist()])[sel[1]]
+
+        pos = take("position/value").astype(float)
+        vel = take("velocity/value").astype(float) if "velocity" in g else np.zeros_like(pos)
+        t = take("position/time").astype(float)
+        steps = take("position/step") if "step" in g["position"] else None
+        box = None
+        if "box" in g and "edges" in g["box"]:
+            b = np.asarray(g["box/edges/value"][n - 1], float)
+            box = np.diag(b) if b.shape == (3, 3) else b
+        meta = None
+        if "parameters" in f and "metadata" in f["parameters"].attrs:
+            try:
+                meta = json.loads(f["parameters"].attrs["metadata"])
+            except (TypeError, ValueError):
+                meta = None
+    return dict(times=t, positions=pos, velocities=vel, fixed=np.asarray(lay.fixed, bool),
+                radius=np.asarray(lay.radius), box=box, steps=steps, metadata=meta)
+
+
 def h5md_fixed_mask(path):
     """The fixed-sphere mask ``(N,)`` an H5MD file stores, or None where it marks none."""
     with _open_for_read(path) as f:
