@@ -14,7 +14,8 @@ Layout of a sweep folder (default ``results/paper_quick``)::
 How a point runs (:func:`run_point`, on a Dask worker)
 ------------------------------------------------------
 1. If ``summary.json`` exists, parses, has ``status == "ok"``, the same ``flow``,
-   ``stokes``, ``seed`` and run settings, and its trajectory exists: return it (skip).
+   ``stokes``, ``seed`` and run settings: return it (skip; its trajectory need not be
+   there — a fresh clone of committed summaries skips them too).
 2. Call ``simulate(flow, stokes, seed=..., total_time=..., dt=..., sample_interval=...,
    out_dir=<point>/_partial, **knobs)`` (settings left at None are not passed, so the
    callable's defaults apply).  Default callable: ``ase_fluidbed.runner.simulate_point``,
@@ -122,7 +123,9 @@ def load_valid_summary(point_dir, flow, stokes, seed, run_settings=None):
 
     Valid means: parses as JSON; ``status == "ok"``; ``flow``, ``stokes``, ``seed``
     equal to the request; the recorded run settings equal ``run_settings`` (when
-    given); its trajectory file exists.
+    given).  The trajectory need not be there: summaries are the committed record of a
+    sweep (written last, atomically, after the analysis), trajectories are not, so a
+    fresh clone skips the points its committed summaries already hold.
     """
     p = Path(point_dir) / "summary.json"
     try:
@@ -143,9 +146,6 @@ def load_valid_summary(point_dir, flow, stokes, seed, run_settings=None):
         rec = (s.get("settings") or {}).get("run")
         if rec is None or not _same_settings(rec, run_settings):
             return None
-    traj = s.get("trajectory_path")
-    if traj and not (Path(point_dir) / traj).exists():
-        return None
     return s
 
 

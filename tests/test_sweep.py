@@ -105,3 +105,19 @@ def test_run_point_writes_atomically_and_skips(tmp_path):
                       run_settings=SETTINGS, summarize_kwargs=FAST)
     assert again["skipped"] is True
     assert load_valid_summary(pdir, 0.2, 10.0, 4) is None            # other seed
+
+
+def test_committed_summaries_without_trajectories_are_skipped(tmp_path):
+    # a fresh clone holds summaries but no trajectories: a rerun with the same settings
+    # must skip those points, and one with other settings must recompute them
+    from ase_fluidbed.sweep import run_sweep, synthetic_simulate_point
+
+    kw = dict(out_dir=tmp_path, simulate=synthetic_simulate_point, total_time=40.0,
+              sample_interval=0.5, scheduler="sync", progress=False)
+    first = run_sweep([0.3], [10.0], [0], **kw)
+    assert first.computed == 1
+    (tmp_path / "points" / "u0.3_St10_seed0" / "trajectory.h5md").unlink()
+    again = run_sweep([0.3], [10.0], [0], **kw)
+    assert again.skipped == 1 and again.computed == 0
+    other = run_sweep([0.3], [10.0], [0], **dict(kw, total_time=50.0))
+    assert other.computed == 1
