@@ -62,6 +62,11 @@ def case_name(flow, stokes, seed):
     return f"u{flow:g}_St{stokes:g}_seed{seed}"
 
 
+def folder(name):
+    """A setting's folder name (no ``:``, which some file systems refuse)."""
+    return name.replace(":", "+")
+
+
 def diffusion_x(traj, t_start, t_end, n_blocks=5):
     """``D_x`` [a U0] from the EinsteinMSD slope along x over ``[t_start, t_end]`` and
     its blocking error: the scatter of the slopes of ``n_blocks`` equal sub-windows
@@ -99,10 +104,10 @@ def run_case(name, flow, stokes, seed, total=TOTAL, t_start=T_START, sample=SAMP
     settings = dict(setting=name, knobs=knobs, dt=dt, integrator=integrator, flow=flow,
                     stokes=stokes, seed=seed, total_time=total, t_start=t_start,
                     sample_interval=sample)
-    out = OUT_ROOT / name / f"{case_name(flow, stokes, seed)}.json"
+    out = OUT_ROOT / folder(name) / f"{case_name(flow, stokes, seed)}.json"
     if out.exists() and json.loads(out.read_text()).get("case") == settings:
         return None
-    run_dir = RUN_ROOT / name / case_name(flow, stokes, seed)
+    run_dir = RUN_ROOT / folder(name) / case_name(flow, stokes, seed)
     t0 = time.perf_counter()
     kwargs = dict(seed=seed, total_time=total, dt=dt, sample_interval=sample, out_dir=run_dir,
                   preset=name.partition(":")[0] if not name.startswith("lub") else "fast",
@@ -148,8 +153,8 @@ def main(argv=None):
             if "D_x" in rec["summary"] and "voids" in rec["summary"]:
                 continue
             c = rec["case"]
-            traj = RUN_ROOT / c["setting"] / case_name(c["flow"], c["stokes"], c["seed"]) / \
-                "trajectory.h5md"
+            traj = RUN_ROOT / folder(c["setting"]) / case_name(c["flow"], c["stokes"],
+                                                                 c["seed"]) / "trajectory.h5md"
             if "D_x" not in rec["summary"]:
                 rec["summary"]["D_x"], rec["summary"]["D_x_err"] = diffusion_x(
                     traj, c["t_start"], c["total_time"])
