@@ -114,3 +114,17 @@ def test_diffusion_of_independent_random_walkers_in_3d():
     res = ZeroFrequencyDiffusion(u, components=(0, 1, 2)).run().results
     assert res.D_p == pytest.approx(s * s * h / 2, rel=0.08)
     assert abs(res.D_p - s * s * h / 2) < 4 * res.error
+
+
+def test_bed_observables_agree_with_the_run_summary(tmp_path):
+    # one implementation: the MDAnalysis analysis and the sweep's summary give the same
+    # window averages (to MDAnalysis' float32 coordinates)
+    from ase_fluidbed.analysis import summarize_run
+
+    path, E, H, fixed = _bed_file(tmp_path, n_frames=60)
+    s = summarize_run(path, 0.3, 10.0, window=(5.0, 29.5), msd=False)
+    res = BedObservables(mda.Universe(str(path))).run(start=10, stop=60).results
+    assert res.E_mean == pytest.approx(s["E_mean"], rel=1e-6)
+    assert res.H_mean == pytest.approx(s["H_mean"], rel=1e-6)
+    assert res.V_H == pytest.approx(s["V_H"], rel=1e-4)
+    assert res.E_err == pytest.approx(s["E_err"], rel=1e-3)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from MDAnalysis.analysis.base import AnalysisBase
 
-from .statistics import block_average
+from ..observables import kinetic_energy, mean_height
 
 
 def default_mobile(atomgroup):
@@ -75,7 +75,10 @@ class BedObservables(AnalysisBase):
     results.height : ndarray, shape (n_frames,)
         ``H(t)`` [a].
     results.times : ndarray, shape (n_frames,)
-    results.E_mean, results.E_err, results.H_mean, results.H_err, results.V_H : float
+    results.E_mean, results.E_err, results.H_mean, results.H_err, results.V_H,
+    results.V_H_err : float
+        The averages of :func:`~ase_fluidbed.analysis.summarize_run` over the frames
+        analysed (the same functions: ``window_average``, ``height_variance``).
     """
 
     def __init__(self, universe_or_atomgroup, mobile=None, **kwargs):
@@ -91,19 +94,22 @@ class BedObservables(AnalysisBase):
         self.results.times = np.full(self.n_frames, np.nan)
 
     def _single_frame(self):
+        # the package's one definition of E and H (ase_fluidbed.observables)
         i = self._frame_index
-        self.results.height[i] = float(self.mobile.positions[:, 2].mean())
+        self.results.height[i] = mean_height(self.mobile.positions)
         self.results.times[i] = self._ts.time
         if self._ts.has_velocities:
-            v = self.mobile.velocities.astype(float)
-            self.results.kinetic_energy[i] = float(np.einsum("ij,ij->", v, v) / len(v))
+            self.results.kinetic_energy[i] = kinetic_energy(self.mobile.velocities)
 
     def _conclude(self):
-        e = block_average(self.results.kinetic_energy)
-        h = block_average(self.results.height)
+        from .timeseries import height_variance, window_average
+
+        e = window_average(self.results.kinetic_energy)
+        h = window_average(self.results.height)
+        v = height_variance(self.results.height)
         self.results.E_mean, self.results.E_err = e.mean, e.error
         self.results.H_mean, self.results.H_err = h.mean, h.error
-        self.results.V_H = float(np.var(self.results.height))
+        self.results.V_H, self.results.V_H_err = v.mean, v.error
 
 
 class _Collect(AnalysisBase):
