@@ -210,7 +210,8 @@ def _times_in(path_or_traj):
     return np.asarray(as_trajectory(path_or_traj).times, float)
 
 
-def _draw_bed(ax, pos, mobile, radius, lx, images=1, velocities=None, scale=None):
+def _draw_bed(ax, pos, mobile, radius, lx, images=1, velocities=None, scale=None,
+              z_top=None):
     from matplotlib.collections import EllipseCollection
 
     r = np.ones(len(pos)) if radius is None else np.asarray(radius, float)
@@ -232,12 +233,14 @@ def _draw_bed(ax, pos, mobile, radius, lx, images=1, velocities=None, scale=None
                       scale_units="xy", scale=1.0 / scale, width=0.003, color="C3")
     ax.set_aspect("equal")
     ax.set_xlim(0, (lx or (x.max() + 1)) * images)
-    ax.set_ylim(0, max(z.max() + 2, 10))
+    # panels of one figure share z_top, so that heights compare between them
+    ax.set_ylim(0, z_top if z_top is not None else max(z.max() + 2, 10))
 
 
 def plot_snapshots(source, times=None, *, n=4, interval=20.0, images=1, title=None):
     """Figs. 2--3: snapshots of a bed, spheres as circles of radius ``a`` in x--z
-    (mobile open, fixed grey), x wrapped into the periodic cell.
+    (mobile open, fixed grey), x wrapped into the periodic cell; every panel has the
+    same axes and equal aspect (z up to the highest sphere of all panels).
 
     Parameters
     ----------
@@ -264,7 +267,7 @@ def plot_snapshots(source, times=None, *, n=4, interval=20.0, images=1, title=No
     fig, axes = _figure(ncols=len(idx), size=(pw * len(idx) + 0.6,
                                               pw * zmax / width + 1.0))
     for k, ax in enumerate(axes[0]):
-        _draw_bed(ax, tr.positions[k], tr.mobile, tr.radius, lx, images)
+        _draw_bed(ax, tr.positions[k], tr.mobile, tr.radius, lx, images, z_top=zmax)
         ax.set_title(f"t = {tr.times[k]:.0f}", fontsize=9)
         ax.set_xlabel("x [a]")
         if k == 0:

@@ -64,3 +64,24 @@ def test_fits_json_null_when_impossible(tmp_path):
     for k in FIT_KEYS:
         assert fits[k]["value"] is None and fits[k]["error"] is None
         assert fits[k]["reason"]
+
+
+def test_snapshot_panels_share_their_axes(tmp_path):
+    # a bed whose panels differ in height: every panel still spans the same z range
+    import numpy as np
+
+    from ase_fluidbed.analysis.timeseries import Trajectory
+    from ase_fluidbed.plots import plot_snapshots
+
+    rng = np.random.default_rng(0)
+    t = np.arange(4.0) * 20
+    pos = np.zeros((4, 30, 3))
+    pos[..., 0] = rng.uniform(0, 34, (4, 30))
+    for k in range(4):
+        pos[k, :, 2] = rng.uniform(1, 10 + 10 * k, 30)
+    tr = Trajectory(t, pos, np.zeros_like(pos), np.ones(30, bool), np.ones(30),
+                    np.array([34.0, 2.0, 100.0]), None, None)
+    fig = plot_snapshots(tr, times=t)
+    lims = {ax.get_ylim() for ax in fig.axes}
+    assert len(lims) == 1 and lims.pop()[1] >= pos[..., 2].max()
+    assert {ax.get_aspect() for ax in fig.axes} == {1.0}

@@ -2,12 +2,12 @@
 from .observables import kinetic_energy, mean_height
 
 __all__ = ["kinetic_energy", "mean_height", "BedObservables", "PlanarRDF",
-           "ZeroFrequencyDiffusion"]
+           "ZeroFrequencyDiffusion", "VoidStatistics"]
 
 
 def __getattr__(name):
     # MDAnalysis is imported only when its analyses are asked for
-    if name in ("BedObservables", "PlanarRDF", "ZeroFrequencyDiffusion"):
+    if name in ("BedObservables", "PlanarRDF", "ZeroFrequencyDiffusion", "VoidStatistics"):
         from . import mda
         return getattr(mda, name)
     raise AttributeError(f"module 'ase_fluidbed.analysis' has no attribute {name!r}")

@@ -202,3 +202,47 @@ class ZeroFrequencyDiffusion(_Collect):
                                      remove_drift=self.remove_drift)
         self.results.D_p, self.results.error = d.D_p, d.error
         self.results.per_component = dict(d.per_component)
+
+
+class VoidStatistics(_Collect):
+    """Bubbles and channels of a planar bed (:mod:`ase_fluidbed.analysis.voids`).
+
+    Wraps :func:`~ase_fluidbed.analysis.voids.void_statistics_of_frames` over the frames
+    analysed (pass the developed part, with frames close enough to follow a bubble:
+    ``run(start=..., step=...)``).  The distributor's height is the highest of the
+    spheres left out of ``mobile`` (0 when every atom is mobile).
+
+    Parameters
+    ----------
+    universe_or_atomgroup : MDAnalysis.Universe or AtomGroup
+    mobile : AtomGroup, str, array_like of bool, optional
+    **voids
+        ``spacing``, ``kernel``, ``threshold``, ``min_area``, ``max_jump``,
+        ``min_lifetime`` of :func:`~ase_fluidbed.analysis.voids.void_statistics`.
+
+    Attributes
+    ----------
+    results : the keys of :func:`~ase_fluidbed.analysis.voids.void_statistics`
+        (``bubble_rate``, ``rise_velocity``, ``bubble_area``, ``channel_fraction``, ...).
+    """
+
+    _VOID_KEYS = ("spacing", "kernel", "threshold", "min_area", "max_jump", "min_lifetime")
+
+    def __init__(self, universe_or_atomgroup, mobile=None, **kwargs):
+        voids = {k: kwargs.pop(k) for k in self._VOID_KEYS if k in kwargs}
+        super().__init__(universe_or_atomgroup, mobile, **kwargs)
+        self._voids = voids
+        ag = universe_or_atomgroup.atoms
+        self._others = ag.universe.atoms[np.setdiff1d(ag.universe.atoms.indices,
+                                                      self.mobile.indices)]
+
+    def _conclude(self):
+        from .voids import void_statistics_of_frames
+
+        if self._box is None:
+            raise ValueError("the trajectory has no periodic box: voids need its width")
+        bottom = float(self._others.positions[:, 2].max()) if self._others.n_atoms else 0.0
+        stats = void_statistics_of_frames(self._times, self._pos, float(self._box[0]),
+                                          bottom=bottom, **self._voids)
+        for k, v in stats.items():
+            self.results[k] = v

@@ -292,14 +292,28 @@ def void_statistics(trajectory, *, t_start=None, t_end=None, every=2, spacing=1.
     if t_end is not None:
         sel &= t <= t_end + 1e-9
     idx = np.flatnonzero(sel)[::max(1, int(every))]
-    if len(idx) < 2:
-        raise ValueError("fewer than 2 frames in the window")
     mob = np.asarray(tr.mobile, bool)
-    lx = float(tr.box[0])
     bottom = float(tr.positions[0][~mob, 2].max()) if (~mob).any() else 0.0
-    z_max = float(tr.positions[idx][:, mob, 2].max()) + 4 * kernel + 2.0
-    fields = [solid_fraction(tr.positions[k][mob], lx, z_max=z_max, spacing=spacing,
-                             kernel=kernel) for k in idx]
+    return void_statistics_of_frames(t[idx], tr.positions[idx][:, mob], float(tr.box[0]),
+                                     bottom=bottom, spacing=spacing, kernel=kernel,
+                                     threshold=threshold, min_area=min_area,
+                                     max_jump=max_jump, min_lifetime=min_lifetime)
+
+
+def void_statistics_of_frames(times, positions, lx, *, bottom=1.0, spacing=1.0, kernel=1.5,
+                              threshold=None, min_area=2 * DISC_AREA, max_jump=4.0,
+                              min_lifetime=2.0):
+    """:func:`void_statistics` of arrays: ``times`` (F,) [a/U0], the mobile spheres'
+    ``positions`` (F, N, 3) [a], the periodic width ``lx`` and the distributor's height
+    ``bottom`` [a]."""
+    t = np.asarray(times, float)
+    pos = np.asarray(positions, float)
+    if len(t) < 2:
+        raise ValueError("fewer than 2 frames in the window")
+    idx = np.arange(len(t))
+    z_max = float(pos[..., 2].max()) + 4 * kernel + 2.0
+    fields = [solid_fraction(pos[k], lx, z_max=z_max, spacing=spacing, kernel=kernel)
+              for k in idx]
     phis = np.array([f.phi for f in fields])
     bed = bed_solid_fraction(phis)
     thr = 0.5 * bed if threshold is None else float(threshold)
