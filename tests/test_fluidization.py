@@ -39,3 +39,18 @@ def test_minimum_fluidization_from_a_darcy_line():
     mf = minimum_fluidization(curve)
     assert mf["u_mf"] == pytest.approx(0.2, rel=1e-9) and mf["flows"] == [0.05, 0.1, 0.15]
     assert minimum_fluidization(curve[3:])["u_mf"] is None
+
+
+def test_cli_writes_curve_figure_and_u_mf(tmp_path, capsys):
+    import json
+
+    from ase_fluidbed.cli import main
+
+    out = tmp_path / "fz"
+    assert main(["fluidization", "--flows", "0.02", "0.04", "--time", "3", "--t-start", "1",
+                 "--out", str(out)]) == 0
+    d = json.loads((out / "curve.json").read_text())
+    assert [r["flow"] for r in d["curve"]] == [0.02, 0.04]
+    assert d["minimum_fluidization"]["u_mf"] > 0.04      # both points are packed
+    assert (out / "fluidization.png").stat().st_size > 0
+    assert "minimum fluidization u_mf" in capsys.readouterr().out
