@@ -24,37 +24,13 @@ def _frames(trajectory, every):
     return tr, sel
 
 
-def solid_fraction_map(x, z, lx, z_max, *, radius=1.0, kernel=2.0, bins=2.0):
-    """Coarse-grained area fraction of discs on an x-z grid.
+def solid_fraction_map(x, z, lx, z_max, *, kernel=2.0, bins=2.0):
+    """Coarse-grained area fraction on an x-z grid, shape (nz, nx), rows from z = 0 up
+    (:func:`ase_fluidbed.analysis.voids.solid_fraction` of discs at ``x``, ``z`` [a])."""
+    from .analysis.voids import solid_fraction
 
-    Parameters
-    ----------
-    x, z : array_like, shape (N,)
-        Centres [a] (x wrapped into ``[0, lx)``).
-    lx, z_max : float
-        Width of the periodic cell and top of the map [a].
-    radius : float
-        Disc radius [a].
-    kernel : float
-        Standard deviation of the Gaussian kernel [a].
-    bins : float
-        Grid spacing [a].
-
-    Returns
-    -------
-    ndarray, shape (nz, nx)
-        Area fraction (0 ... ~0.9), rows from z = 0 up.
-    """
-    from scipy.ndimage import gaussian_filter
-
-    nx = max(4, int(round(lx / bins)))
-    nz = max(4, int(round(z_max / bins)))
-    h, _, _ = np.histogram2d(np.asarray(z, float), np.asarray(x, float) % lx,
-                             bins=(nz, nx), range=((0, z_max), (0, lx)))
-    cell_area = (lx / nx) * (z_max / nz)
-    phi = h * np.pi * radius ** 2 / cell_area
-    return gaussian_filter(phi, sigma=(kernel / (z_max / nz), kernel / (lx / nx)),
-                           mode=("constant", "wrap"))
+    pos = np.column_stack([np.asarray(x, float), np.zeros(len(x)), np.asarray(z, float)])
+    return solid_fraction(pos, lx, z_max=z_max, spacing=bins, kernel=kernel).phi
 
 
 class _Painter:

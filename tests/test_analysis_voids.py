@@ -75,8 +75,8 @@ def test_tracks_recover_a_rising_bubble():
     assert long[0].rise_velocity == pytest.approx(0.5, rel=0.1)
 
 
-def test_void_statistics_of_a_stored_run(tmp_path):
-    # a bed with a bubble rising at 0.5 U0, written as a trajectory
+def rising_bubble_file(tmp_path):
+    """A trajectory of a bed with a bubble rising at 0.5 U0 (16 frames, 1 a/U0 apart)."""
     from ase_fluidbed.io import H5MDWriter
     from ase_fluidbed.spheres import make_spheres
 
@@ -90,7 +90,11 @@ def test_void_statistics_of_a_stored_run(tmp_path):
         for t, f in enumerate(frames):
             atoms.positions[10:] = f[:n]
             w.write(time=float(t))
-    s = void_statistics(path, every=1, threshold=0.3)
+    return path
+
+
+def test_void_statistics_of_a_stored_run(tmp_path):
+    s = void_statistics(rising_bubble_file(tmp_path), every=1, threshold=0.3)
     assert s["bubble_rate"] == pytest.approx(1 / 15, rel=1e-9)   # one bubble in 15 a/U0
     assert s["rise_velocity"] == pytest.approx(0.5, rel=0.15)
     assert s["channel_fraction"] == 0.0
@@ -101,19 +105,8 @@ def test_void_statistics_through_mdanalysis(tmp_path):
     import MDAnalysis as mda
 
     from ase_fluidbed.analysis import VoidStatistics
-    from ase_fluidbed.io import H5MDWriter
-    from ase_fluidbed.spheres import make_spheres
 
-    frames = [hex_bed(hole=(17.0, 8.0 + 0.5 * t, 3.5)) for t in range(16)]
-    n = min(len(f) for f in frames)
-    fixed = np.array([(x, 0.0, -20.0) for x in np.linspace(0, LX, 10, endpoint=False)])
-    atoms = make_spheres(np.vstack([fixed, frames[0][:n]]), cell=(LX, 2.0, 100.0),
-                         fixed=np.r_[np.ones(10, bool), np.zeros(n, bool)])
-    path = tmp_path / "b.h5md"
-    with H5MDWriter(path, atoms) as w:
-        for t, f in enumerate(frames):
-            atoms.positions[10:] = f[:n]
-            w.write(time=float(t))
+    path = rising_bubble_file(tmp_path)
     ours = void_statistics(path, every=1, threshold=0.3)
     res = VoidStatistics(mda.Universe(str(path)), threshold=0.3).run().results
     assert res.bubble_rate == pytest.approx(ours["bubble_rate"])
