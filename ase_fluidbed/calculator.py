@@ -176,8 +176,7 @@ class StokesianCalculator(Calculator):
         """Forget results *and* the solver's caches (far field, factor, warm start, pairs).
 
         After a reset the next solve depends on the positions only, as a fresh
-        calculator's does (runs reset at every checkpoint, so that a resumed run is
-        bitwise the uninterrupted one).
+        calculator's does.  (Checkpoints keep the caches instead: :meth:`solver_state`.)
         """
         Calculator.reset(self)
         self._solution = None
@@ -213,6 +212,9 @@ class StokesianCalculator(Calculator):
         elif "timestep" in kwargs or "integrator" in kwargs or set(kwargs) & set(CALCULATOR_KNOBS):
             p = self.parameters
             current = {k: p[k] for k in (*CALCULATOR_KNOBS, "timestep", "integrator")}
+            if kwargs.get("linear_solver") == "matrix_free":
+                # no far-field matrix there: the far-field knobs yield unless given now
+                current.update(far_field_refresh=0.0, far_field_precision="double")
             kwargs = self._resolve({**current, **kwargs}, p["preset"])
         changed = Calculator.set(self, **kwargs)
         if changed:

@@ -427,14 +427,14 @@ def _cmd_fluidization(args):
     out.mkdir(parents=True, exist_ok=True)
     curve = []
     print(f"{'u_inf':>7} {'dP [6pi mu U0/a]':>18} {'distributor':>12} {'contact load':>13} "
-          f"{'E-bar':>9}")
+          f"{'(eq. 1)':>9} {'E-bar':>9}")
     for u in sorted(args.flows):
         r = fluidization_point(u, args.stokes, total_time=args.time, t_start=args.t_start,
                                seed=args.seed, preset=args.preset)
         curve.append(r)
         print(f"{u:7.3f} {r['pressure_drop']:10.4f} +- {r['pressure_drop_err']:.1g} "
-              f"{r['distributor_pressure']:12.4f} {r['contact_fraction']:13.2e} "
-              f"{r['E_mean']:9.3g}", flush=True)
+              f"{r['distributor_pressure']:12.4f} {r['contact_fraction']:13.3f} "
+              f"{r['contact_fraction_eq1']:9.3f} {r['E_mean']:9.3g}", flush=True)
     mf = minimum_fluidization(curve)
     fig = plot_fluidization(curve, out / "fluidization.png", u_c=args.u_c)
     (out / "curve.json").write_text(json.dumps(dict(curve=curve, minimum_fluidization=mf,

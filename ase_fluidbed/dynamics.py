@@ -71,10 +71,12 @@ class EffectiveStokesDynamics(MolecularDynamics):
     ----------
     last_step : dict
         Statistics of the last step: ``collisions``, ``max_overlap``, ``capped``,
-        ``contact_force`` (3,) — the mean contact force of the fixed spheres on the mobile
-        ones over the step, in the units of eq. (1) (a mobile sphere's weight is 1), from
-        ``int F_c dt = St dU + dx - V dt`` summed over the mobile spheres, whose mutual
-        contacts cancel — and ``seconds_hydro``, ``seconds_collisions``,
+        ``contact_force`` (3,) — eq. (1)'s contact force summed over the mobile spheres and
+        averaged over the step, ``(St dU + dx - V dt) / dt`` (unit-resistance units of
+        eq. (1)).  Contacts between mobile spheres cancel in it exactly only at St = 0:
+        the collision kernel follows straight chords between contacts, which leaves an
+        ``O(dt^2 |U - V| / St)`` error per collision; it estimates the push of the fixed
+        spheres, not more — and ``seconds_hydro``, ``seconds_collisions``,
         ``seconds_total``.
     """
 
@@ -182,9 +184,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
                                       max_events=self.max_events,
                                       load_direction=self.load_direction)
         mob = ~fixed
-        # the contact force the fixed spheres exert on the mobile ones over the step, from
-        # eq. (1) integrated over it: int F_c dt = St dU + dx - V dt, summed over the mobile
-        # spheres (their mutual contacts cancel in pairs)
+        # eq. (1) integrated over the step, int F_c dt = St dU + dx - V dt, summed over
+        # the mobile spheres: the fixed spheres' push, up to the chords' error (docstring)
         contact = (self.stokes * (res.velocities[mob] - u[mob]) + res.positions[mob]
                    - atoms.positions[mob] - drive[mob] * self.dt).sum(axis=0) / self.dt
         if correction is not None:

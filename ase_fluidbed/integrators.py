@@ -75,6 +75,13 @@ def linear_drive_weights(dt, stokes):
     if stokes == 0.0:
         return 0.5 * dt, 0.5 * dt
     h = dt / stokes
+    if h > 1e3:
+        # e^-h = 0 to round-off: n/d = (h-1)/2 + 1/(2(h-1)) in closed form (no h^2)
+        w = 0.5 * dt - 0.5 * stokes + 0.5 * stokes / (h - 1.0)
+        return w, dt - stokes - w
+    if h < 1e-6:
+        # n/d = (h/3)(1 + h/12 + O(h^2)), c = dt h/6 (1 - h/6 + O(h^2)): no h^k underflow
+        return dt / 3.0 * (1.0 + h / 12.0), dt * h / 6.0 * (1.0 - h / 6.0)
     om, d, n = _phi_terms(h)
     w = stokes * n / d
     return w, stokes * d - w * om

@@ -131,10 +131,11 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
     ValueError
         Unknown preset, knob or integrator, or a non-positive time step.
     """
-    if isinstance(name, Preset):
-        base = PRESETS.get(name.name, name)
-        name = name.name
-    elif name not in PRESETS:
+    if isinstance(name, Preset):  # a resolved preset: its values are the base
+        return resolve_preset(name.name, timestep=name.timestep if timestep is None else timestep,
+                              integrator=name.integrator if integrator is None else integrator,
+                              **{**dict(name.knobs), **overrides})
+    if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known: {sorted(PRESETS)}")
     else:
         base = PRESETS[name]

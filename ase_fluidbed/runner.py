@@ -223,6 +223,9 @@ def _checkpoint(path, atoms, dyn, settings):
 
     extra = {f"integrator_{k}": v for k, v in dyn.integrator_state().items()}
     if hasattr(atoms.calc, "solver_state"):
+        # the solver's state after the solve at these positions (the next step needs that
+        # solve anyway; some ASE versions make it only then): what a resumed run repeats
+        atoms.calc.get_property("terminal_velocities", atoms)
         extra.update({f"solver_{k}": v for k, v in atoms.calc.solver_state().items()})
     write_checkpoint(path, atoms, nsteps=dyn.nsteps, time=dyn.get_time(), settings=settings,
                      extra=extra)

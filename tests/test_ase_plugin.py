@@ -58,3 +58,14 @@ def test_ase_write_round_trip(trajectory, tmp_path):
     assert len(back) == 7
     assert np.array_equal(back[-1].positions, frames[-1].positions)
     assert np.array_equal(fixed_mask(back[-1]), fixed_mask(frames[-1]))
+
+
+def test_streaming_across_read_blocks_and_bad_frames(trajectory, monkeypatch):
+    import ase_fluidbed.io.ase_plugin as plugin
+
+    monkeypatch.setattr(plugin, "STREAM_BLOCK", 2)      # 7 frames: several HDF5 reads
+    assert [a.info["step"] for a in ase.io.iread(trajectory, index=":")] == \
+        [10 * k for k in range(7)]
+    assert [a.info["step"] for a in ase.io.iread(trajectory, index="::-2")] == [60, 40, 20, 0]
+    with pytest.raises(IndexError):
+        ase.io.read(trajectory, index=30)

@@ -176,3 +176,30 @@ def test_constraints_other_than_fixatoms_are_refused():
     atoms.set_constraint(FixCartesian(0, mask=[True, False, False]))
     with pytest.raises(ValueError, match="only FixAtoms"):
         EffectiveStokesDynamics(atoms, stokes=1.0)
+
+
+def test_contact_force_of_a_sphere_resting_on_a_fixed_one():
+    # without lubrication a sphere sitting on a fixed sphere is pushed down at V_z < 0
+    # and held: eq. (1) says the contact pushes back with -V_z
+    atoms = make_spheres([[0.0, 0, 0], [0.0, 0, 2.0]], cell=None, fixed=[True, False],
+                         velocities=np.zeros((2, 3)))
+    atoms.calc = StokesianCalculator(lubrication=False, preset="paper")
+    v = atoms.calc.get_terminal_velocities(atoms)[1, 2]
+    assert v < 0
+    for st in (0.0, 1.0):
+        dyn = EffectiveStokesDynamics(atoms, timestep=0.1, stokes=st)
+        dyn.run(3)
+        assert dyn.last_step["contact_force"][2] == pytest.approx(-v, rel=1e-6)
+
+
+def test_contact_force_vanishes_without_fixed_spheres_in_the_overdamped_limit():
+    # mobile-mobile contacts cancel exactly at St = 0 (no chord error there)
+    rng = np.random.default_rng(3)
+    pos = np.array([[2.05 * i, 0.0, 2.05 * j] for i in range(4) for j in range(4)])
+    pos[:, [0, 2]] += rng.uniform(0, 0.02, (16, 2))
+    atoms = make_spheres(pos, cell=(8.2, 2.0, 30.0), velocities=np.zeros((16, 3)))
+    atoms.calc = StokesianCalculator(preset="paper", gravity=0.0)
+    atoms.set_velocities(rng.normal(0, 0.5, (16, 3)) * [1, 0, 1])
+    dyn = EffectiveStokesDynamics(atoms, timestep=0.5, stokes=0.0, load_direction=None)
+    for _ in dyn.irun(4):
+        assert np.abs(dyn.last_step["contact_force"]).max() < 1e-9

@@ -11,14 +11,19 @@ def small():
     return bed(24, 4, (12.0, 2.0, 40.0), planar=True, seed=0)
 
 
-def test_resting_bed_pressure_drop_is_darcy_and_contacts_carry_nothing(small):
+def test_resting_bed_pressure_drop_is_darcy_and_contacts_carry_the_rest(small):
     # a packed bed at rest: the pressure drop is the drag on the held bed, linear in the
-    # flow (Stokes flow is linear), and no sphere moves, so no contact force acts
+    # flow (Stokes flow is linear); the contacts carry the weight less that drag
     lo = fluidization_point(0.01, 10.0, total_time=10.0, t_start=5.0, atoms=small)
     hi = fluidization_point(0.02, 10.0, total_time=10.0, t_start=5.0, atoms=small)
-    assert lo["pressure_drop"] > 0 and lo["pressure_drop"] < lo["weight_pressure"]
+    w = lo["weight_pressure"]
+    assert lo["pressure_drop"] > 0 and lo["pressure_drop"] < w
     assert hi["pressure_drop"] / lo["pressure_drop"] == pytest.approx(2.0, rel=1e-3)
-    assert abs(lo["contact_fraction"]) < 1e-3
+    for r in (lo, hi):
+        bed = r["pressure_drop"] - r["distributor_pressure"]
+        assert r["contact_fraction"] == pytest.approx(1 - bed / w, abs=1e-6)
+    zero = fluidization_point(0.0, 10.0, total_time=4.0, t_start=2.0, atoms=small)
+    assert zero["contact_fraction"] == pytest.approx(1.0, abs=1e-3)   # no flow: all of it
     assert lo["weight_pressure"] == pytest.approx(24 / (12.0 * 2.0))
 
 

@@ -127,3 +127,32 @@ def test_reset_drops_the_solver_caches():
     builds = solver.builds
     atoms.calc.get_terminal_velocities(atoms)
     assert solver.builds == builds + 1
+
+
+def test_mixed_solver_with_a_reused_far_field_resumes_bitwise(tmp_path):
+    # far_field_refresh > 0 and the warm-started mixed solver: the checkpoint carries
+    # where the far field and the pair list were built and the warm start
+    from ase_fluidbed.io import read_checkpoint
+    from ase_fluidbed.runner import simulate_point
+
+    kw = dict(sample_interval=0.5, checkpoint_interval=1.5, far_field_refresh=0.5,
+              linear_solver="mixed", preset="fast")
+    simulate_point(0.6, 1.0, out_dir=tmp_path / "full", total_time=6.0, atoms=small_bed(), **kw)
+    simulate_point(0.6, 1.0, out_dir=tmp_path / "part", total_time=3.0, atoms=small_bed(), **kw)
+    simulate_point(0.6, 1.0, out_dir=tmp_path / "part", total_time=6.0, atoms=small_bed(),
+                   resume=True, **kw)
+    a = read_checkpoint(tmp_path / "full" / "checkpoint.npz")
+    b = read_checkpoint(tmp_path / "part" / "checkpoint.npz")
+    assert "solver_far_ref" in b["extra"] and "solver_warm_start" in b["extra"]
+    assert np.array_equal(a["positions"], b["positions"])
+    assert np.array_equal(a["velocities"], b["velocities"])
+
+
+def test_resolved_presets_and_matrix_free_through_set():
+    p = resolve_preset("fast", tol=1e-7, timestep=0.1)
+    again = resolve_preset(p, cg_tol=1e-9)
+    assert again.knobs["tol"] == 1e-7 and again.timestep == 0.1 and again.knobs["cg_tol"] == 1e-9
+    calc = StokesianCalculator()
+    calc.set(linear_solver="matrix_free")      # the fast preset's single precision yields
+    assert calc.parameters.far_field_precision == "double"
+    assert calc.implemented_properties == ["terminal_velocities"]

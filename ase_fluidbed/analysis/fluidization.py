@@ -11,18 +11,24 @@ time-averaged over its developed part (blocking errors,
   fixed one ``-[R_FM (U_M - u) + R_FF (0 - u)]``
   (:meth:`~ase_fluidbed.hydro.resistance.HydroSolution.forces_at`); the distributor's own
   part (the fixed spheres) is given apart;
-* the **contact load**: the fraction of the mobile spheres' weight that the distributor
-  carries through contacts, the mean contact force of the fixed spheres on the mobile
-  ones over ``N_M`` (``EffectiveStokesDynamics.last_step["contact_force"]``, eq. (1)
-  integrated over each step).
+* the **contact load**: the fraction of the mobile spheres' weight that contacts carry,
+  from the force balance of the mobile spheres — weight less the Stokesian force on
+  them, ``-sum_M [R_MM (V - U)]_z / N_M`` (mobile-mobile contacts cancel; what is left
+  is the distributor's push).  At rest with no flow it is 1 (Stokes forces vanish at
+  rest: the held contacts carry the bed), in a packed bed ``1 - drag / weight``.  The
+  estimate from eq. (1) integrated over each step
+  (``EffectiveStokesDynamics.last_step["contact_force"]``, unit-resistance units, with a
+  chord error per collision) is reported too, as ``contact_fraction_eq1``.
 
 In a packed bed held at rest the pressure drop grows linearly with the flow (Darcy);
 once it reaches the bed's weight per area, ``N_M / (Lx Ly)``, the bed fluidizes and the
-pressure drop stays at that weight (plus the distributor's drag).  In this model a
-resting bed's weight is carried by the lubrication films to the distributor (a
-hydrodynamic force on the fixed spheres) rather than by contacts, so the contact load is
-small on both sides.  :func:`minimum_fluidization` locates ``u_mf`` where the packed-bed
-line meets the weight, to compare with ``u_c`` of the fit of Ē (paper eq. 6).
+pressure drop stays at that weight (plus the distributor's drag).  Eq. (1) relaxes each
+sphere to ``V`` with one time ``St`` instead of through ``R``, so in the moving bed the
+Stokesian forces at the model's velocities need not balance the weight on average: a
+pressure drop above the weight there (a negative force-balance contact load) measures
+that approximation of the paper's appendix.  :func:`minimum_fluidization` locates
+``u_mf`` where the packed-bed line meets the weight, to compare with ``u_c`` of the fit
+of Ē (paper eq. 6).
 """
 from __future__ import annotations
 
@@ -57,8 +63,9 @@ def fluidization_point(flow, stokes=10.0, *, total_time=200.0, t_start=100.0,
     dict
         ``flow``, ``stokes``, ``pressure_drop`` and ``pressure_drop_err`` [6 pi mu U0/a],
         ``distributor_pressure`` (the fixed spheres' part) and its error,
-        ``weight_pressure`` (``N_M / (Lx Ly)``), ``contact_fraction`` and its error,
-        ``E_mean``, ``n_mobile``, ``area``.
+        ``weight_pressure`` (``N_M / (Lx Ly)``), ``contact_fraction`` (force balance) and
+        its error, ``contact_fraction_eq1`` (eq. (1) estimate) and its error, ``E_mean``,
+        ``n_mobile``, ``area``.
     """
     from .. import EffectiveStokesDynamics, StokesianCalculator
     from ..scenes import paper_bed
@@ -77,7 +84,7 @@ def fluidization_point(flow, stokes=10.0, *, total_time=200.0, t_start=100.0,
     every = max(1, int(round(sample_interval / dyn.dt)))
     n_steps = int(round(total_time / dyn.dt))
     first = int(round(t_start / dyn.dt))
-    total, dist, contact, energy = [], [], [], []
+    total, dist, contact, balance, energy = [], [], [], [], []
     for k in range(n_steps):
         dyn.run(1)
         if k + 1 <= first:
@@ -87,15 +94,18 @@ def fluidization_point(flow, stokes=10.0, *, total_time=200.0, t_start=100.0,
             f = atoms.get_forces(apply_constraint=False)
             hydro_mobile = f[mob, 2].sum() + mob.sum()   # R_MM (V - U) - F_g, F_g = -1
             total.append((hydro_mobile + f[fixed, 2].sum()) / area)
+            balance.append(-f[mob, 2].sum())             # weight less the Stokes force
             dist.append(f[fixed, 2].sum() / area)
             energy.append(kinetic_energy(atoms.get_velocities(), mob))
     n_mobile = int(mob.sum())
     p, d = block_average(np.array(total)), block_average(np.array(dist))
-    c = block_average(np.array(contact) / n_mobile)
+    c = block_average(np.array(balance) / n_mobile)
+    c1 = block_average(np.array(contact) / n_mobile)
     return dict(flow=float(flow), stokes=float(stokes), pressure_drop=p.mean,
                 pressure_drop_err=p.error, distributor_pressure=d.mean,
                 distributor_pressure_err=d.error, weight_pressure=n_mobile / area,
                 contact_fraction=c.mean, contact_fraction_err=c.error,
+                contact_fraction_eq1=c1.mean, contact_fraction_eq1_err=c1.error,
                 E_mean=float(np.mean(energy)), n_mobile=n_mobile, area=area,
                 total_time=float(total_time), t_start=float(t_start), preset=preset,
                 seed=int(seed))
@@ -160,9 +170,14 @@ def plot_fluidization(curve, path, u_c=None):
     ax[0].set_ylabel("ΔP [6πμU0/a]")
     ax[0].legend(fontsize=7)
     ax[1].errorbar(u, [r["contact_fraction"] for r in rows],
-                   [r["contact_fraction_err"] for r in rows], fmt="o-")
+                   [r["contact_fraction_err"] for r in rows], fmt="o-",
+                   label="force balance: 1 - Stokes force / weight")
+    ax[1].errorbar(u, [r["contact_fraction_eq1"] for r in rows],
+                   [r["contact_fraction_eq1_err"] for r in rows], fmt="s--",
+                   label="eq. (1) contact force")
     ax[1].set_xlabel("u∞ [U0]")
     ax[1].set_ylabel("weight fraction carried by contacts")
+    ax[1].legend(fontsize=7)
     ax[1].axhline(0, color="k", lw=0.5)
     fig.suptitle(f"fluidization curve, St = {rows[0]['stokes']:g} ({rows[0]['preset']} preset)")
     fig.tight_layout()

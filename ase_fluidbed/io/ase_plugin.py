@@ -44,6 +44,10 @@ def read_fluidbed_h5md(filename, index=None):
     if isinstance(index, int):
         index = slice(index, index + 1 if index != -1 else None)
     frames = range(*index.indices(n))
+    if (not len(frames) and isinstance(index.start, int) and index.stop is not None
+            and index.stop == index.start + 1 and not -n <= index.start < n):
+        # ASE turns an int i into slice(i, i + 1): out of range is an IndexError
+        raise IndexError(f"frame {index.start} out of range for {n} frames in {filename}")
     for k in range(0, len(frames), STREAM_BLOCK):
         block = frames[k:k + STREAM_BLOCK]
         lo, hi = min(block[0], block[-1]), max(block[0], block[-1])
