@@ -31,10 +31,18 @@ images.initialize(ase.io.read(argv[-1], index=":"))   # through the ASE I/O plug
 gui = GUI(images, rotations=rot)
 gui.window.win.update()
 c = gui.window.canvas
-ov = np.array([c.coords(i) for i in c.find_all() if c.type(i) == "oval"])
+items = [i for i in c.find_all() if c.type(i) == "oval"]
+ov = np.array([c.coords(i) for i in items])
+fills = np.array([c.itemcget(i, "fill") for i in items])
+# the fixed spheres are the colour drawn 10 times (the distributor), the rest mobile
+colours, counts = np.unique(fills, return_counts=True)
+fixed_colour = colours[np.argmin(np.abs(counts - 10))]
+ymid = 0.5 * (ov[:, 1] + ov[:, 3])
 print(json.dumps(dict(n=len(ov), scale=gui.scale, diam=float(np.median(ov[:, 2] - ov[:, 0])),
                       width=float(ov[:, 2].max() - ov[:, 0].min()),
-                      height=float(ov[:, 3].max() - ov[:, 1].min()))))
+                      height=float(ov[:, 3].max() - ov[:, 1].min()),
+                      fixed_y=float(ymid[fills == fixed_colour].mean()),
+                      mobile_y=float(ymid[fills != fixed_colour].mean()))))
 gui.exit()
 """
 
@@ -92,3 +100,5 @@ def test_ase_gui_shows_the_planar_bed_at_sphere_size(tmp_path, display):
     width = d["width"] / d["scale"]
     assert PAPER_CELL[0] - 4 <= width <= PAPER_CELL[0] + 4, width  # centres + radii
     assert d["height"] > 8 * d["diam"], d
+    # z points up: the distributor is drawn below the bed (screen y grows downwards)
+    assert d["fixed_y"] > d["mobile_y"] + 5 * d["diam"], d
