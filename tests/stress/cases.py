@@ -323,7 +323,8 @@ def run_case(case, *, steps=None, cond_every=10):
         atoms0 = atoms.copy()
         rec["n_spheres"] = len(atoms)
         cell = periodic_lengths(atoms)
-        atoms.calc = StokesianCalculator(flow=case.flow, **case.knobs)
+        # the cases were written for the package defaults before presets: the paper preset
+        atoms.calc = StokesianCalculator(flow=case.flow, **{"preset": "paper", **case.knobs})
         dyn = EffectiveStokesDynamics(atoms, timestep=case.dt, stokes=case.stokes,
                                       overlap_tol=DOC_OVERLAP_TOL)
         atoms.get_forces()
@@ -569,7 +570,7 @@ def soak(steps, *, atoms=None, flow=0.3, stokes=10.0, dt=0.05, progress=False, w
     atoms = paper_bed() if atoms is None else atoms
     cell = periodic_lengths(atoms)
     mobile = ~fixed_mask(atoms)
-    atoms.calc = StokesianCalculator(flow=flow, **(knobs or {}))
+    atoms.calc = StokesianCalculator(flow=flow, **{"preset": "paper", **(knobs or {})})
     dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=stokes, overlap_tol=DOC_OVERLAP_TOL)
     rows = []
     wall = np.full(steps, np.nan)
