@@ -153,8 +153,10 @@ def main(argv=None):
             if "D_x" in rec["summary"] and "voids" in rec["summary"]:
                 continue
             c = rec["case"]
-            traj = RUN_ROOT / folder(c["setting"]) / case_name(c["flow"], c["stokes"],
-                                                                 c["seed"]) / "trajectory.h5md"
+            name = case_name(c["flow"], c["stokes"], c["seed"])
+            traj = RUN_ROOT / folder(c["setting"]) / name / "trajectory.h5md"
+            if not traj.exists():  # written before setting folders lost their ':'
+                traj = RUN_ROOT / c["setting"] / name / "trajectory.h5md"
             if "D_x" not in rec["summary"]:
                 rec["summary"]["D_x"], rec["summary"]["D_x_err"] = diffusion_x(
                     traj, c["t_start"], c["total_time"])
