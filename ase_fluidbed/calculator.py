@@ -52,8 +52,8 @@ class StokesianCalculator(Calculator):
         Named numerics (:mod:`ase_fluidbed.presets`): the far-field refresh and
         precision, Ewald tolerance, linear solver, and the time step and integrator that
         :class:`~ase_fluidbed.EffectiveStokesDynamics` takes by default.  ``"fast"``
-        (default): the cheapest setting whose long-time averages pass the statistical
-        accuracy test of ``benchmarks/bench_throughput.py``; ``"paper"``: the paper's model
+        (default): dt 0.5 with the second-order integrator, long-time averages measured
+        against ``"paper"`` in ``benchmarks/bench_throughput.py``; ``"paper"``: the paper's model
         solved strictly (``M^inf`` every solve, the package's defaults before presets);
         ``"reference"``: tight, for validation.  Any knob given explicitly overrides the
         preset's value (:attr:`preset` lists the overrides).

@@ -33,10 +33,11 @@ def _add_model_arguments(p, point=True):
     h = p.add_argument_group(
         "numerics (appendix A, B): a preset, each knob overriding it (default: the preset's)")
     h.add_argument("--preset", choices=sorted(PRESETS), default=DEFAULT_PRESET,
-                   help="named numerics (ase_fluidbed.presets): 'fast' (default) is the "
-                        "cheapest setting whose long-time averages pass the statistical test "
-                        "of benchmarks/bench_throughput.py against 'paper', the paper's model "
-                        "solved strictly (M_inf every step, dt 0.05); 'reference' is tight")
+                   help="named numerics (ase_fluidbed.presets): 'fast' (default; dt 0.5, "
+                        "second-order integrator, ~11x faster, long-time averages checked "
+                        "against 'paper' in benchmarks/bench_throughput.py), 'paper' (the "
+                        "paper's model solved strictly: M_inf every step, dt 0.05), "
+                        "'reference' (tight)")
     h.add_argument("--tol", type=float, default=None,
                    help="Ewald accuracy of the periodic far field M_inf (Beenakker 1986) "
                         f"[1/(6 pi mu a)]; fast {fast.knobs['tol']:g}, paper "

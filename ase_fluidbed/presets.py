@@ -16,9 +16,14 @@ does to the observables.
     0.05 a/U0 with ``V`` frozen over the step (first order).  Bitwise the trajectories
     of the package's defaults before presets existed.
 ``"fast"`` (the default)
-    The cheapest setting whose long-time averages pass the statistical accuracy test
-    of ``benchmarks/bench_throughput.py`` (Ē, H̄, V_H, C4/C2², D_x at three points of
-    the paper's grid, several seeds, against ``"paper"``).
+    Time step 0.5 a/U0 with ``V`` linear over a step (second order), ``M^inf`` at
+    every solve (tol 1e-5, single-precision inversion), a single-precision factor
+    refined by CG to 1e-6.  ~11x the paper preset's simulated time per second.  Its
+    long-time averages agree with ``"paper"``'s in the statistical test of
+    ``benchmarks/bench_throughput.py`` (Ē, H̄, V_H, C4/C2², D_x at (0.3, 10), (0.3, 1)
+    and (0.15, 10), 4 seeds x 1000 a/U0: chi^2 = 8.6 for 15 differences, largest
+    |z| = 1.3; V_H at (0.3, 1) is not yet resolved to the test's 20 %); dt 0.75
+    fails it (Ē at (0.3, 1) +5.6 %, 3.9 sigma).
 ``"reference"``
     A tight setting for validation: Ewald tolerance 1e-8, ``M^inf`` every solve,
     time step 0.01 a/U0 with the second-order integrator.
