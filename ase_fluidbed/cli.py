@@ -235,7 +235,7 @@ def _announce_compile():
 
     root = os.environ.get("NUMBA_CACHE_DIR") or os.path.dirname(ase_fluidbed.__file__)
     if not any(Path(root).rglob("*.nbi")):
-        print("compiling the numerical kernels (numba) once for this machine: ~40 s; later "
+        print("compiling the numerical kernels (numba) once for this machine: ~50 s; later "
               "runs start at once", flush=True)
 
 
