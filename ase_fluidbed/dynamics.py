@@ -105,7 +105,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
         self.integrator = integrator
-        self._history = None  # (V_n, dt_n, positions after the step) of the last step
+        self._history = None  # the last step's V, dt, end positions, fixed mask, slope
+        self._pending_slope = None  # this step's unlimited slope, kept once it is taken
         self.overlap_tol = float(overlap_tol)
         self.max_events = max_events
         self.load_direction = self._load(atoms, load_direction)
@@ -235,7 +236,7 @@ class EffectiveStokesDynamics(MolecularDynamics):
     def _remember(self, v, fixed):
         if self.integrator == "frozen":
             return
-        slope = getattr(self, "_pending_slope", None)
+        slope = self._pending_slope
         self._history = dict(v=np.array(v), dt=self.dt, x=self.atoms.positions.copy(),
                              fixed=fixed.copy())
         if slope is not None:

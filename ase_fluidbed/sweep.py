@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis.summary import atomic_write_text, write_table
+from .presets import DEFAULT_PRESET
 
 DEFAULT_OUT = os.path.join("results", "paper_quick")
 
@@ -69,21 +70,11 @@ QUICK_POINTS = tuple(sorted({
 }))
 #: Run settings [a/U0] of the quick grid (16 points; ~3 hours on the 2-core reference machine,
 #: whose two cores are hyperthreads: a point takes 6-20 min per worker) and the full grid.
-#: The time step ``dt`` comes from the preset (:func:`sweep_knobs`).
+#: The time step ``dt`` comes from the preset (``ase-fluidbed sweep --preset``).
 QUICK_RUN = dict(total_time=2000.0, sample_interval=1.0)
 FULL_RUN = dict(total_time=5000.0, sample_interval=1.0)
-#: The preset sweeps run with (:mod:`ase_fluidbed.presets`).
-SWEEP_PRESET = "fast"
-
-
-def sweep_knobs(preset=SWEEP_PRESET, **overrides):
-    """``(knobs, dt)`` of a sweep at ``preset``: the ``knobs`` of :func:`run_sweep` (the
-    preset's name, integrator and every calculator knob, recorded in each summary) and
-    its time step [a/U0]; ``overrides`` as for :func:`~ase_fluidbed.presets.resolve_preset`."""
-    from .presets import resolve_preset
-
-    p = resolve_preset(preset, **overrides)
-    return p.simulate_knobs(), p.timestep
+#: The preset sweeps run with (:mod:`ase_fluidbed.presets`): the package's default.
+SWEEP_PRESET = DEFAULT_PRESET
 
 
 def point_id(flow, stokes, seed):
