@@ -71,7 +71,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
     ----------
     last_step : dict
         Statistics of the last step: ``collisions``, ``max_overlap``, ``capped``,
-        ``contact_force`` (3,) — eq. (1)'s contact force summed over the mobile spheres and
+        ``projected`` (the collision kernel's end-of-step overlap projection moved
+        spheres: a contact it did not resolve), ``contact_force`` (3,) — eq. (1)'s contact force summed over the mobile spheres and
         averaged over the step, ``(St dU + dx - V dt) / dt`` (unit-resistance units of
         eq. (1)).  Contacts between mobile spheres cancel in it exactly only at St = 0:
         the collision kernel follows straight chords between contacts, which leaves an
@@ -110,7 +111,7 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self.overlap_tol = float(overlap_tol)
         self.max_events = max_events
         self.load_direction = self._load(atoms, load_direction)
-        self.last_step = dict(collisions=0, max_overlap=0.0, capped=False,
+        self.last_step = dict(collisions=0, max_overlap=0.0, capped=False, projected=False,
                               contact_force=np.zeros(3), seconds_hydro=0.0,
                               seconds_collisions=0.0, seconds_total=0.0)
         self.total_collisions = 0
@@ -205,7 +206,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self.total_collisions += int(res.n_collisions)
         t3 = time.perf_counter()
         self.last_step = dict(collisions=int(res.n_collisions), max_overlap=float(res.max_overlap),
-                              capped=bool(res.capped), contact_force=contact,
+                              capped=bool(res.capped), projected=bool(res.projected),
+                              contact_force=contact,
                               seconds_hydro=t1 - t0,
                               seconds_collisions=t2 - t1, seconds_total=t3 - t0)
 

@@ -95,15 +95,25 @@ def loose_packing(n_mobile, cell, fixed_positions, rng, planar=True, spacing=2.2
 def relax_overlaps(positions, cell=None, fixed=None, *, contact=2.0, max_iter=10000, tol=1e-9):
     """Push overlapping spheres apart (fixed spheres stay) until no overlap exceeds ``tol``.
 
-    The documented remedy for an overlapping starting configuration: repeated pairwise
-    projection along the line of centres, each overlapping pair separated to contact
-    (a mobile-fixed pair moves only the mobile sphere).  Planar configurations stay planar.
+    The documented remedy for an overlapping starting configuration: the overlap
+    projection of the collision step (:func:`ase_fluidbed.collisions.overlaps.project_overlaps`),
+    Gauss-Seidel sweeps that move each overlapping pair to contact along its line of
+    centres (a mobile-fixed pair moves only the mobile sphere).  Planar configurations
+    stay planar.
 
     Parameters
     ----------
     positions : array_like, shape (N, 3)
+        Centres [a].
     cell : array_like, shape (3,), optional
+        Periodic lengths [a].
     fixed : array_like of bool, shape (N,), optional
+    contact : float
+        Contact distance [a].
+    max_iter : int
+        Sweeps over the pairs before giving up.
+    tol : float
+        Overlap [a] the result may keep.
 
     Returns
     -------
@@ -120,6 +130,7 @@ def relax_overlaps(positions, cell=None, fixed=None, *, contact=2.0, max_iter=10
         No overlap-free state within ``max_iter`` sweeps (a jammed packing).
     """
     from .collisions import find_overlaps
+    from .collisions.overlaps import project_overlaps
 
     pos = np.array(positions, float)
     fixed = np.zeros(len(pos), bool) if fixed is None else np.asarray(fixed, bool)
@@ -129,42 +140,32 @@ def relax_overlaps(positions, cell=None, fixed=None, *, contact=2.0, max_iter=10
             raise ValueError(f"fixed spheres {i} and {j} overlap by {ov:.3g} a: fixed spheres "
                              "are never moved, so relax_overlaps cannot separate them; move "
                              "one of them (the distributor is part of the scene's input)")
-    for _ in range(max_iter):
-        pairs, overlap = find_overlaps(pos, cell, contact=contact, tol=tol)
-        if len(pairs) == 0:
-            return pos
-        seen = set()
-        for i, j in pairs:
-            key = (min(i, j), max(i, j))
-            if key in seen:
-                raise ValueError(
-                    f"spheres {key[0]} and {key[1]} overlap through two periodic images at "
-                    f"once (a cell side shorter than two diameters, {2 * contact:g} a): "
-                    "pushing them apart along one image pushes them into the other")
-            seen.add(key)
-        for (i, j), ov in zip(pairs, overlap):
-            d = pos[i] - pos[j]
-            if cell is not None:
-                d -= np.asarray(cell) * np.rint(d / np.asarray(cell))
-            r = np.linalg.norm(d)
-            n = d / r if r > 0 else np.array([1.0, 0.0, 0.0])
-            # a hair beyond contact so round-off cannot leave the pair overlapping
-            push = (contact - r) + 1e-12 * contact
-            if fixed[i] and fixed[j]:
-                continue
-            if fixed[j]:
-                pos[i] += push * n
-            elif fixed[i]:
-                pos[j] -= push * n
-            else:
-                pos[i] += 0.5 * push * n
-                pos[j] -= 0.5 * push * n
-    pairs, overlap = find_overlaps(pos, cell, contact=contact, tol=tol)
+    _refuse_two_images(pairs, contact)
+    if len(pairs) == 0:
+        return pos
+    out, _, _ = project_overlaps(pos, None if cell is None else np.asarray(cell, float), fixed,
+                                 contact=contact, tol=tol, max_sweeps=max_iter)
+    pairs, overlap = find_overlaps(out, cell, contact=contact, tol=tol)
+    if len(pairs) == 0:
+        return out
+    _refuse_two_images(pairs, contact)
     worst = int(np.argmax(overlap))
     raise RuntimeError(f"relax_overlaps did not converge in {max_iter} sweeps: {len(pairs)} "
                        f"pairs still overlap, worst spheres {tuple(int(k) for k in pairs[worst])} "
                        f"by {overlap[worst]:.3g} a (a jammed packing: too many spheres for "
                        "the cell?)")
+
+
+def _refuse_two_images(pairs, contact):
+    seen = set()
+    for i, j in pairs:
+        key = (min(i, j), max(i, j))
+        if key in seen:
+            raise ValueError(
+                f"spheres {key[0]} and {key[1]} overlap through two periodic images at "
+                f"once (a cell side shorter than two diameters, {2 * contact:g} a): "
+                "pushing them apart along one image pushes them into the other")
+        seen.add(key)
 
 
 def _key(**kw):

@@ -153,6 +153,7 @@ def test_head_on_collision_time_and_exchange():
     np.testing.assert_allclose(res.positions, expect, rtol=0, atol=EXACT)
     np.testing.assert_allclose(res.velocities.sum(0), U.sum(0), rtol=0, atol=EXACT)
     assert abs(kinetic(res.velocities) - kinetic(U)) < EXACT
+    assert not res.projected  # resolved at its time of impact, not by the overlap push
 
 
 def test_oblique_collision_exchanges_normal_keeps_tangential():
@@ -175,6 +176,7 @@ def test_oblique_collision_exchanges_normal_keeps_tangential():
     assert abs(kinetic(res.velocities) - kinetic(U)) < EXACT
     xc = X + U * tc
     np.testing.assert_allclose(res.positions, xc + res.velocities * (5.0 - tc), atol=1e-12)
+    assert not res.projected
 
 
 def test_collision_with_relaxation_conserves_pair_momentum():
@@ -188,7 +190,7 @@ def test_collision_with_relaxation_conserves_pair_momentum():
     # momentum relaxes like free flight (the exchange adds nothing)
     expect = (V + (U - V) * math.exp(-dt / St)).sum(0)
     np.testing.assert_allclose(res.velocities.sum(0), expect, rtol=0, atol=EXACT)
-    assert res.max_overlap <= TOL
+    assert res.max_overlap <= TOL and not res.projected
 
 
 def test_mobile_sphere_reflects_off_fixed_sphere():
@@ -203,6 +205,7 @@ def test_mobile_sphere_reflects_off_fixed_sphere():
     n = (X[0] - xc) / 2.0  # from the mobile sphere to the fixed one
     np.testing.assert_allclose(res.velocities[1], U[1] - 2 * (n @ U[1]) * n, atol=EXACT)
     assert abs(kinetic(res.velocities) - kinetic(U)) < EXACT
+    assert not res.projected
 
 
 def test_fixed_sphere_ignores_its_U_and_V():
@@ -231,6 +234,7 @@ def test_collision_across_the_periodic_boundary_keeps_unwrapped_positions():
     X2[1, 0] -= 3 * cell[0]
     res2 = step(X2, U, cell=cell, dt=1.0)
     np.testing.assert_allclose(res2.positions - (X2 - X), res.positions, atol=1e-12)
+    assert not res.projected and not res2.projected
 
 
 def test_thin_cell_contact_with_a_neighbours_image():
@@ -244,6 +248,7 @@ def test_thin_cell_contact_with_a_neighbours_image():
     g = n @ U[0]
     np.testing.assert_allclose(res.velocities[0], U[0] - g * n, atol=EXACT)
     np.testing.assert_allclose(res.velocities[1], g * n, atol=EXACT)
+    assert not res.projected
 
 
 def test_thin_cell_two_images_in_reach_at_once():
@@ -251,7 +256,7 @@ def test_thin_cell_two_images_in_reach_at_once():
     X = np.array([[10.0, 0.5, 50.0], [13.0, 1.5, 50.0]])
     U = np.array([[1.0, 0, 0], [0.0, 0, 0]])
     res = step(X, U, cell=PAPER_CELL, dt=2.0)
-    assert res.n_collisions >= 1
+    assert res.n_collisions >= 1 and not res.projected
     np.testing.assert_allclose(res.velocities.sum(0), U.sum(0), atol=EXACT)
     assert abs(kinetic(res.velocities) - kinetic(U)) < EXACT
     pairs, ov = find_overlaps(res.positions, PAPER_CELL, tol=TOL)
@@ -270,7 +275,7 @@ def test_planar_configuration_stays_planar_in_thin_cell():
     U = rng.normal(size=X.shape)
     U[:, 1] = 0.0
     res = step(X, U, U * 0.5, cell=PAPER_CELL, dt=1.5, stokes=0.731)
-    assert res.n_collisions > 0
+    assert res.n_collisions > 0 and not res.projected
     np.testing.assert_array_equal(res.positions[:, 1], X[:, 1])
     np.testing.assert_array_equal(res.velocities[:, 1], 0.0)
 
@@ -293,7 +298,7 @@ def test_newtons_cradle(gap):
     moved[0, 0] = gap  # the hitter stops where it meets the line
     np.testing.assert_allclose(res.positions[:-1], X[:-1] + moved, atol=EXACT)
     np.testing.assert_allclose(res.positions[-1], [8.0 + dt - gap, 0, 0], atol=EXACT)
-    assert res.max_overlap <= TOL
+    assert res.max_overlap <= TOL and not res.projected
 
 
 def test_resting_sphere_in_a_pocket_does_not_stall():
@@ -306,7 +311,7 @@ def test_resting_sphere_in_a_pocket_does_not_stall():
         for _ in range(20):
             res = step(x, u, V, fixed=[True, True, False], dt=0.1, stokes=St)
             assert not res.capped and res.n_events < 50
-            assert res.max_overlap <= TOL
+            assert res.max_overlap <= TOL and not res.projected
             x, u = res.positions, res.velocities
         np.testing.assert_allclose(x, X, atol=1e-9)
         # held: no velocity into the supports left (chattering limit), nothing else
@@ -328,6 +333,7 @@ def test_overdamped_pair_moves_together():
     res = step(X, V, V, dt=0.01, stokes=0.0)
     np.testing.assert_allclose(res.velocities.sum(0), V.sum(0), atol=EXACT)
     np.testing.assert_allclose(res.positions[:, 0], [0.0055, 2.0055], atol=1e-9)
+    assert not res.projected
 
 
 # --------------------------------------------------------------------------------------
@@ -404,7 +410,7 @@ def test_property_two_body_matches_brute_force(case):
     Xr, Ur = reference_two_body(X, U, cell, dt)
     np.testing.assert_allclose(res.velocities.sum(0), U.sum(0), rtol=0, atol=1e-12)
     assert abs(kinetic(res.velocities) - kinetic(U)) <= 1e-12 * (1 + kinetic(U))
-    assert res.max_overlap <= TOL and not res.capped
+    assert res.max_overlap <= TOL and not res.capped and not res.projected
     np.testing.assert_allclose(res.positions, Xr, rtol=0, atol=1e-9)
     np.testing.assert_allclose(res.velocities, Ur, rtol=0, atol=1e-9)
 
@@ -531,7 +537,7 @@ def test_dense_bed_many_steps(stokes):
     for _ in range(200):
         res = advance_with_collisions(X, U, V, fixed, PAPER_CELL, 0.05, stokes)
         X, U = res.positions, res.velocities
-        assert not res.capped
+        assert not res.capped and not res.projected
         worst = max(worst, res.max_overlap)
         events.append(res.n_events)
     assert worst <= TOL
@@ -557,5 +563,5 @@ def test_large_system_runs():
     fixed = np.zeros(len(X), bool)
     fixed[:200] = True
     res = advance_with_collisions(X, U, 0.5 * U, fixed, L, 0.5, 0.731)
-    assert res.n_collisions > 0 and not res.capped
+    assert res.n_collisions > 0 and not res.capped and not res.projected
     assert res.max_overlap <= TOL

@@ -96,6 +96,7 @@ def test_settled_bed_stays_at_rest_without_overlaps(stokes):
     worst = 0.0
     for _ in dyn.irun(60):
         worst = max(worst, dyn.last_step["max_overlap"])
+        assert not dyn.last_step["projected"]  # resting contacts are held, not pushed apart
     mobile = ~fixed_mask(atoms)
     assert worst <= dyn.overlap_tol
     assert len(find_overlaps(atoms.positions, np.diag(atoms.cell[:]), tol=1e-9)[0]) == 0
@@ -112,6 +113,7 @@ def test_fluidized_small_bed_runs_and_stays_planar():
     worst = 0.0
     for _ in dyn.irun(40):
         worst = max(worst, dyn.last_step["max_overlap"])
+        assert not dyn.last_step["projected"] and not dyn.last_step["capped"]
     assert worst <= dyn.overlap_tol
     assert np.all(atoms.positions[:, 1] == 0.0)
     assert np.all(np.isfinite(atoms.get_velocities()))
@@ -188,7 +190,8 @@ def test_contact_force_of_a_sphere_resting_on_a_fixed_one():
     assert v < 0
     for st in (0.0, 1.0):
         dyn = EffectiveStokesDynamics(atoms, timestep=0.1, stokes=st)
-        dyn.run(3)
+        for _ in dyn.irun(3):
+            assert not dyn.last_step["projected"]
         assert dyn.last_step["contact_force"][2] == pytest.approx(-v, rel=1e-6)
 
 

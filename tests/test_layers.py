@@ -28,7 +28,8 @@ def _imports(path):
 
 
 def test_io_and_kernels_never_import_analysis():
-    lower = [*PKG.glob("io/*.py"), *PKG.glob("hydro/*.py"), PKG / "collisions.py",
+    lower = [*PKG.glob("io/*.py"), *PKG.glob("hydro/*.py"), *PKG.glob("collisions/*.py"),
+             *PKG.glob("geometry/*.py"),
              PKG / "observables.py", PKG / "integrators.py", PKG / "presets.py",
              PKG / "spheres.py", PKG / "units.py"]
     bad = {str(p.relative_to(PKG)): sorted(m for m in _imports(p)
@@ -39,8 +40,8 @@ def test_io_and_kernels_never_import_analysis():
 
 def test_kernels_never_import_ase():
     # the physics kernels are array-in/array-out: ASE stays in the thin layer
-    kernels = [*PKG.glob("hydro/*.py"), PKG / "collisions.py", PKG / "observables.py",
-               PKG / "integrators.py"]
+    kernels = [*PKG.glob("hydro/*.py"), *PKG.glob("collisions/*.py"), *PKG.glob("geometry/*.py"),
+               PKG / "observables.py", PKG / "integrators.py"]
     bad = {str(p.relative_to(PKG)): sorted(m for m in _imports(p)
                                            if m == "ase" or m.startswith("ase."))
            for p in kernels}

@@ -32,6 +32,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from ..geometry.periodic import is_planar as _is_planar
+from ..geometry.periodic import minimum_image
+
 
 class RDF(NamedTuple):
     """Result of a pair distribution computation."""
@@ -64,11 +67,11 @@ def _pair_counts(x, box, n_images, r_max, nbins, counts):
             d1 = x[j, 1] - x[i, 1]
             d2 = x[j, 2] - x[i, 2]
             if np.isfinite(box[0]):
-                d0 -= box[0] * np.rint(d0 / box[0])
+                d0 = minimum_image(d0, box[0])
             if np.isfinite(box[1]):
-                d1 -= box[1] * np.rint(d1 / box[1])
+                d1 = minimum_image(d1, box[1])
             if np.isfinite(box[2]):
-                d2 -= box[2] * np.rint(d2 / box[2])
+                d2 = minimum_image(d2, box[2])
             for a in range(-n_images[0], n_images[0] + 1):
                 e0 = d0 + a * box[0] if a != 0 else d0
                 for b in range(-n_images[1], n_images[1] + 1):
@@ -223,6 +226,10 @@ def rdf_3d(positions, box, *, r_max=None, nbins=100):
 def is_planar(positions, axis=1, atol=1e-6):
     """True if all spheres share one coordinate along ``axis`` (default y).
 
+    :func:`ase_fluidbed.geometry.is_planar` with an absolute tolerance only: positions
+    read back from files (single precision in other programs' formats) carry absolute
+    round-off, not the relative one of the solver's own test.
+
     Parameters
     ----------
     positions : ndarray, shape (N, 3) or (F, N, 3)
@@ -230,9 +237,7 @@ def is_planar(positions, axis=1, atol=1e-6):
     atol : float
         Tolerance, units ``a``.
     """
-    p = np.asarray(positions, float)
-    c = p[..., axis]
-    return bool(c.size == 0 or np.ptp(c) <= atol)
+    return _is_planar(positions, axis, atol=atol, rtol=0.0)
 
 
 # ---------------------------------------------------------------------------- glue

@@ -32,6 +32,7 @@ from functools import lru_cache
 import numba as nb
 import numpy as np
 
+from ..geometry.periodic import image_range, minimum_image
 from .rpy import rpy_fg, rpy_fg_nonoverlap
 
 _SQRT_PI = math.sqrt(math.pi)
@@ -241,12 +242,9 @@ def _accumulate_pair(acc, rx, ry, rz, i_eq_j, lengths, xi, rc2, comps):
     reach2 = max(rc2, 4.0)
     reach = math.sqrt(reach2)
     nc = comps.size
-    lo0 = math.ceil((-reach - rx) / lengths[0])
-    hi0 = math.floor((reach - rx) / lengths[0])
-    lo1 = math.ceil((-reach - ry) / lengths[1])
-    hi1 = math.floor((reach - ry) / lengths[1])
-    lo2 = math.ceil((-reach - rz) / lengths[2])
-    hi2 = math.floor((reach - rz) / lengths[2])
+    lo0, hi0 = image_range(rx, lengths[0], reach)
+    lo1, hi1 = image_range(ry, lengths[1], reach)
+    lo2, hi2 = image_range(rz, lengths[2], reach)
     v = np.empty(3)
     for n0 in range(lo0, hi0 + 1):
         v[0] = rx + n0 * lengths[0]
@@ -288,9 +286,9 @@ def _real_space_sum(pos, lengths, xi, rc, comps, out):
                 rx = pos[i, 0] - pos[j, 0]
                 ry = pos[i, 1] - pos[j, 1]
                 rz = pos[i, 2] - pos[j, 2]
-                rx -= lengths[0] * np.rint(rx / lengths[0])
-                ry -= lengths[1] * np.rint(ry / lengths[1])
-                rz -= lengths[2] * np.rint(rz / lengths[2])
+                rx = minimum_image(rx, lengths[0])
+                ry = minimum_image(ry, lengths[1])
+                rz = minimum_image(rz, lengths[2])
                 acc[:, :] = 0.0
                 _accumulate_pair(acc, rx, ry, rz, i == j, lengths, xi, rc2, comps)
                 if i == j:

@@ -24,6 +24,7 @@ from functools import lru_cache
 import numba as nb
 import numpy as np
 
+from ..geometry.periodic import image_range, minimum_image_scaled
 from .ewald import _kvectors, ewald_parameters, real_space_fg, reciprocal_weight, self_mobility
 from .iterative import mirror_upper
 from .rpy import rpy_fg, rpy_fg_nonoverlap
@@ -39,12 +40,13 @@ def _real_space_displacements(d, lengths, xi, rc):
     rc2 = rc * rc
     for q in nb.prange(p):
         rx, ry, rz = d[q, 0], d[q, 1], d[q, 2]
-        lo0 = min(0, math.ceil((-rc - rx) / lengths[0]))
-        hi0 = max(0, math.floor((rc - rx) / lengths[0]))
-        lo1 = min(0, math.ceil((-rc - ry) / lengths[1]))
-        hi1 = max(0, math.floor((rc - ry) / lengths[1]))
-        lo2 = min(0, math.ceil((-rc - rz) / lengths[2]))
-        hi2 = max(0, math.floor((rc - rz) / lengths[2]))
+        # the direct image n = 0 always (the table needs it below the cutoff too)
+        lo0, hi0 = image_range(rx, lengths[0], rc)
+        lo1, hi1 = image_range(ry, lengths[1], rc)
+        lo2, hi2 = image_range(rz, lengths[2], rc)
+        lo0, hi0 = min(0, lo0), max(0, hi0)
+        lo1, hi1 = min(0, lo1), max(0, hi1)
+        lo2, hi2 = min(0, lo2), max(0, hi2)
         sxx = 0.0
         sxz = 0.0
         szz = 0.0
@@ -197,8 +199,8 @@ def _planar_mobility_from_table(pos, lengths, values, hx, hz, self_xx, self_zz, 
             for j in range(i + 1, n):
                 dx = xi - pos[j, 0]
                 dz = zi - pos[j, 2]
-                dx -= lengths[0] * np.rint(dx * ilx)
-                dz -= lengths[2] * np.rint(dz * ilz)
+                dx = minimum_image_scaled(dx, lengths[0], ilx)
+                dz = minimum_image_scaled(dz, lengths[2], ilz)
                 # T_xx, T_zz even and T_xz odd in dx and in dz: read the (|dx|, |dz|) quadrant
                 sgn = 1.0 if (dx < 0.0) == (dz < 0.0) else -1.0
                 fx = abs(dx) * ihx

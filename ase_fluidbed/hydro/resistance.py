@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from ..geometry.periodic import is_planar as _is_planar
 from .ewald import free_space_mobility, periodic_mobility
 from .planar_table import planar_periodic_mobility
 from .iterative import (PRECISIONS, cholesky_factor, cholesky_solve, mirror_upper,
@@ -33,9 +34,9 @@ FAR_FIELD_PRECISIONS = PRECISIONS
 
 
 def is_planar(positions, tol=PLANAR_TOL):
-    """True when all sphere centres share one ``y`` (to ``tol`` [a])."""
-    y = np.asarray(positions, float)[:, 1]
-    return bool(np.ptp(y) <= tol * max(1.0, float(np.abs(y).max())))
+    """True when all sphere centres share one ``y``, to ``tol`` times the largest ``|y|``
+    (at least 1): :func:`ase_fluidbed.geometry.is_planar`, the package's one test."""
+    return _is_planar(positions, 1, rtol=tol)
 
 
 def _components(positions, planar):

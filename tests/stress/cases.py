@@ -17,7 +17,15 @@ Pass criteria of a stress case (:func:`run_case`)
   used, ``calc.solution.resistance``; largest over the sampled steps) is reported, and the
   round-off of the solve stays below the Ewald accuracy: ``kappa * eps <= tol``;
 * the case's own geometric check (no tunnelling through a fixed sphere, the wedged
-  sphere stays wedged, ...).
+  sphere stays wedged, ...);
+* the physics of every collision step (:func:`collision_physics`, from the steps the
+  dynamics really took): contacts are resolved inside the step — neither the event cap
+  nor the end-of-step overlap projection acts (that projection is what guarantees the
+  overlap above, so the overlap alone proves nothing); momentum is conserved where no
+  fixed sphere can act; an isolated elastic exchange conserves the kinetic energy (and,
+  between mobile spheres, the momentum) at its time of contact;
+* the case's own physics (``Case.physics``: the wedged sphere and the pressed bed end at
+  rest, a lone pair collides exactly once, ...).
 """
 from __future__ import annotations
 
@@ -197,6 +205,121 @@ def _all(*checks):
 
 
 # --------------------------------------------------------------------------------------
+# physics of the collision steps (from the steps recorded by run_case)
+# --------------------------------------------------------------------------------------
+def _free_flight_u(U, V, t, stokes):
+    """``U(t)`` of eq. (1) without contacts (numpy oracle, not the package's kernel)."""
+    if stokes == 0.0:
+        return V.copy()
+    if math.isinf(stokes):
+        return U.copy()
+    return V + (U - V) * math.exp(-t / stokes)
+
+
+# round-off of the momentum sum of a step, relative to sum |U| + |V| + 1 (soak: ~1e-16)
+MOMENTUM_RTOL = 1e-12
+# the energy check inverts the relaxation after the contact, which multiplies round-off
+# by e^{(dt - t_c)/St}: only done where that factor is below e^5
+ENERGY_RTOL = 1e-9
+_MAX_INVERSION = 5.0
+
+
+def collision_physics(steps):
+    """First violation of the physics every collision step must obey, else ``None``.
+
+    ``steps``: the records of :func:`recording_collision_steps`.  Checked per step:
+
+    * contacts are resolved inside the step: not ``capped`` (event cap) and not
+      ``projected`` (the end-of-step overlap projection, which would otherwise hide an
+      unresolved contact behind ``max_overlap <= overlap_tol``);
+    * momentum: where no fixed sphere took part (no logged event with one, no projection
+      of velocities or chords at all), ``sum U_end`` of the mobile spheres is the
+      free-flight prediction — exchanges are pairwise and the relaxation is linear in U;
+    * an isolated elastic exchange (one exchange in the step, nothing projected): at its
+      time of contact ``t_c`` (from the event log) the kinetic energy of the pair is
+      conserved (a mobile sphere off a fixed one keeps its speed), and a mobile pair's
+      momentum too; ``U`` just before and after follow from eq. (1) without contacts.
+    """
+    for k, r in enumerate(steps):
+        res, f = r["res"], r["fixed"]
+        mob = ~f
+        if res.capped:
+            return f"step {k + 1}: the event cap was hit ({res.n_events} events)"
+        if res.projected:
+            return (f"step {k + 1}: the end-of-step overlap projection moved spheres: a "
+                    f"contact was not resolved inside the step")
+        log = res.event_log
+        touches_fixed = bool((f[log["i"]] | f[log["j"]]).any()) if len(log) else False
+        scale = float(np.abs(r["U"][mob]).sum() + np.abs(r["V"][mob]).sum() + 1.0)
+        if not touches_fixed and res.n_held == 0 and res.n_constraints == 0:
+            expect = _free_flight_u(r["U"][mob], r["V"][mob], r["dt"], r["stokes"]).sum(0)
+            resid = float(np.abs(res.velocities[mob].sum(0) - expect).max())
+            if resid > MOMENTUM_RTOL * scale:
+                return f"step {k + 1}: momentum not conserved, residual {resid:.3g}"
+        msg = _isolated_exchange_energy(r, k)
+        if msg:
+            return msg
+    return None
+
+
+def _isolated_exchange_energy(r, k):
+    from ase_fluidbed.collisions import EVENT_CASCADE, EVENT_EXCHANGE
+
+    res, f, st, dt = r["res"], r["fixed"], r["stokes"], r["dt"]
+    log = res.event_log
+    if res.n_collisions != 1 or res.n_held or res.n_constraints or st == 0.0:
+        return None
+    ex = np.flatnonzero(np.isin(log["kind"], (EVENT_EXCHANGE, EVENT_CASCADE)))
+    if len(ex) != 1:
+        return None
+    e = log[ex[0]]
+    tc, i, j = float(e["time"]), int(e["i"]), int(e["j"])
+    if not math.isinf(st) and (dt - tc) / st > _MAX_INVERSION:
+        return None
+    ij = [x for x in (i, j) if not f[x]]
+    U, V = r["U"][ij], r["V"][ij]
+    before = _free_flight_u(U, V, tc, st)
+    after = (res.velocities[ij] if math.isinf(st)
+             else V + (res.velocities[ij] - V) * math.exp((dt - tc) / st))
+    e0, e1 = float((before ** 2).sum()), float((after ** 2).sum())
+    if abs(e1 - e0) > ENERGY_RTOL * max(e0, 1e-300):
+        return (f"step {k + 1}: the exchange of {i} and {j} at t = {tc:.6g} changed the "
+                f"kinetic energy {0.5 * e0:.12g} -> {0.5 * e1:.12g} (elastic: equal)")
+    if len(ij) == 2:
+        p0, p1 = before.sum(0), after.sum(0)
+        if np.abs(p1 - p0).max() > ENERGY_RTOL * (np.abs(before).sum() + 1e-300):
+            return f"step {k + 1}: the exchange of {i} and {j} changed their momentum"
+    return None
+
+
+def _at_rest(max_dx, max_u_over_v):
+    """The mobile spheres barely move (``max_dx`` [a]) and end with ``|U|`` below
+    ``max_u_over_v`` times the largest ``|V|`` pressing them (chattering limit)."""
+    def physics(steps, a0, a):
+        from ase_fluidbed.spheres import fixed_mask
+
+        mob = ~fixed_mask(a0)
+        dx = float(np.abs(a.positions[mob] - a0.positions[mob]).max())
+        u = float(np.abs(steps[-1]["res"].velocities[mob]).max())
+        v = float(np.abs(steps[-1]["V"][mob]).max())
+        if dx > max_dx:
+            return f"a resting sphere moved by {dx:.3g} a (> {max_dx:g})"
+        if u > max_u_over_v * v:
+            return f"resting spheres end with |U| = {u:.3g} against |V| = {v:.3g}"
+        return None
+    return physics
+
+
+def _collides_once(steps, a0, a):
+    """A lone pair brought into contact collides exactly once, elastically."""
+    n = sum(r["res"].n_collisions for r in steps)
+    held = sum(r["res"].n_held for r in steps)
+    if n != 1 or held:
+        return f"{n} elastic collisions and {held} holds, expected one collision"
+    return None
+
+
+# --------------------------------------------------------------------------------------
 # the cases
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -216,6 +339,8 @@ class Case:
     """Part of the default (quick) test run; the others are ``slow``."""
     known_bug: str | None = None
     """Why the case fails today (a bug reported to the lead); the tests mark it xfail."""
+    physics: object = None
+    """``physics(steps, atoms0, atoms)``: the case's own physics (see :func:`run_case`)."""
 
 
 def all_cases():
@@ -224,37 +349,56 @@ def all_cases():
     for g in (1e-4, 1e-6, 1e-8, 1e-10):
         cases.append(Case(f"gap{g:.0e}_onto_fixed", "gaps", lambda g=g: approach_fixed(g),
                           flow=0.0, stokes=1.0, dt=0.05, steps=30,
-                          check=_all(_no_tunnelling(0, 1), _fixed_unmoved)))
+                          check=_all(_no_tunnelling(0, 1), _fixed_unmoved),
+                          physics=_collides_once))
         cases.append(Case(f"gap{g:.0e}_head_on", "gaps", lambda g=g: approach_pair(g),
-                          flow=0.0, stokes=10.0, dt=0.05, steps=30, check=_no_tunnelling(0, 1)))
+                          flow=0.0, stokes=10.0, dt=0.05, steps=30, check=_no_tunnelling(0, 1),
+                          physics=_collides_once))
         cases.append(Case(f"gap{g:.0e}_oblique_3d", "gaps", lambda g=g: approach_oblique(g),
                           flow=0.0, stokes=1.0, dt=0.05, steps=20, check=_no_tunnelling(0, 1),
-                          fast=g in (1e-10,)))
+                          physics=_collides_once, fast=g in (1e-10,)))
     h = math.sqrt(4.0 - 1.2 ** 2)
+    # a sphere wedged at gaps 1e-10 closes them and stays (chattering limit: U ~ 0, not
+    # the V pressing it); measured 1.1e-10 a and |U| ~ 1e-12 U0
+    wedged_rest = _at_rest(max_dx=1e-9, max_u_over_v=1e-3)
     cases += [
         Case("wedged_planar_rest", "wedged", wedged_planar, flow=0.0, stokes=0.1, dt=0.05,
-             steps=60, check=_all(_stays_above(2, 1.0, h - 1e-6), _fixed_unmoved)),
+             steps=60, check=_all(_stays_above(2, 1.0, h - 1e-6), _fixed_unmoved),
+             physics=wedged_rest),
         Case("wedged_planar_St100", "wedged", wedged_planar, flow=0.0, stokes=100.0, dt=0.5,
-             steps=40, check=_all(_stays_above(2, 1.0, h - 1e-6), _fixed_unmoved)),
+             steps=40, check=_all(_stays_above(2, 1.0, h - 1e-6), _fixed_unmoved),
+             physics=wedged_rest),
         Case("wedged_between_jammed", "wedged", wedged_between, flow=0.3, stokes=1.0, dt=0.05,
              steps=60, check=_all(_no_tunnelling(0, 2), _no_tunnelling(2, 1), _fixed_unmoved)),
         Case("wedged_tripod_3d", "wedged", wedged_tripod, flow=0.0, stokes=0.1, dt=0.05,
              steps=40, check=_all(_stays_above(3, 1.0, math.sqrt(4.0 - 2.4 ** 2 / 3.0) - 1e-6),
-                                  _fixed_unmoved)),
+                                  _fixed_unmoved), physics=wedged_rest),
     ]
+    # a bed pressed by the flow onto a closed distributor: its gaps (1e-9 per row) close
+    # and it stays (measured: 9e-9 a; |U| / |V| = 1.5e-3 planar, 2e-13 in 3D)
+    pressed_rest = _at_rest(max_dx=1e-7, max_u_over_v=1e-2)
+    capped = ("known bug: the close-packed bed pressed by the flow at St <= dt hits the "
+              "event cap (64 N + 1000 events) in {} of 40 steps, so the end-of-step overlap "
+              "projection, not the contact solve, keeps it overlap-free (network events "
+              "1e-7 dt apart along its force chains)")
     for flow in (-3.0, 1.0, 3.0, 10.0):
         cases.append(Case(f"close_packed_flow{flow:g}", "packed", close_packed, flow=flow,
                           stokes=1.0, dt=0.02, steps=40, check=_fixed_unmoved,
+                          physics=pressed_rest if flow < 0 else None,
                           fast=flow in (-3.0, 3.0)))
     cases.append(Case("close_packed_St0_flow-3", "packed", close_packed, flow=-3.0, stokes=0.0,
-                      dt=0.05, steps=40, check=_fixed_unmoved))
+                      dt=0.05, steps=40, check=_fixed_unmoved, physics=pressed_rest,
+                      known_bug=capped.format(6)))
     cases.append(Case("close_packed_St0.1_flow-3", "packed", close_packed, flow=-3.0,
-                      stokes=0.1, dt=0.05, steps=40, check=_fixed_unmoved, fast=False))
+                      stokes=0.1, dt=0.05, steps=40, check=_fixed_unmoved, physics=pressed_rest,
+                      fast=False, known_bug=capped.format(40)))
     cases.append(Case("close_packed_St0.01_flow-1", "packed", close_packed, flow=-1.0,
-                      stokes=0.01, dt=0.05, steps=40, check=_fixed_unmoved, fast=False))
+                      stokes=0.01, dt=0.05, steps=40, check=_fixed_unmoved, physics=pressed_rest,
+                      fast=False, known_bug=capped.format(40)))
     for flow in (-3.0, 3.0):
         cases.append(Case(f"close_packed_3d_flow{flow:g}", "packed", close_packed_3d, flow=flow,
-                          stokes=1.0, dt=0.02, steps=20, check=_fixed_unmoved, fast=flow > 0))
+                          stokes=1.0, dt=0.02, steps=20, check=_fixed_unmoved,
+                          physics=pressed_rest if flow < 0 else None, fast=flow > 0))
     for st in (0.0, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0):
         cases.append(Case(f"St{st:g}", "stokes", small_bed, flow=0.6, stokes=st, dt=0.05,
                           steps=40, check=_fixed_unmoved, fast=st in (0.01, 1000.0)))
@@ -299,13 +443,42 @@ def _condition(calc):
     return kappa, kappa_mm
 
 
+@contextlib.contextmanager
+def recording_collision_steps(sink):
+    """Record every collision step of :class:`EffectiveStokesDynamics` into ``sink``.
+
+    Per step: its inputs ``U, V, fixed, dt, stokes`` and the full result (with the event
+    log: ``record=True`` changes nothing else), copied before the dynamics touches them.
+    """
+    import ase_fluidbed.dynamics as dynamics
+
+    real = dynamics.advance_with_collisions
+
+    def recorder(positions, U, V, fixed, cell, dt, stokes, **kwargs):
+        kwargs["record"] = True
+        res = real(positions, U, V, fixed, cell, dt, stokes, **kwargs)
+        sink.append(dict(U=np.array(U, float), V=np.array(V, float),
+                         fixed=np.array(fixed, bool), dt=float(dt), stokes=float(stokes),
+                         res=res._replace(positions=res.positions.copy(),
+                                          velocities=res.velocities.copy())))
+        return res
+
+    dynamics.advance_with_collisions = recorder
+    try:
+        yield sink
+    finally:
+        dynamics.advance_with_collisions = real
+
+
 def run_case(case, *, steps=None, cond_every=10):
     """Run one stress case through the public ASE layer; return its record (never raises).
 
     Record fields: ``name, group, flow, stokes, dt, dt_over_St, n_spheres, steps`` (done),
     ``passed, failure`` (why not), ``error`` (exception text), ``worst_overlap`` [a],
     ``kappa`` / ``kappa_mm`` (largest condition numbers of ``R`` and ``R_MM`` over the
-    sampled steps), ``collisions, capped_steps, seconds``.
+    sampled steps), ``collisions, capped_steps, projected_steps, seconds``.  The failure
+    is the first of: overlap, condition number, the case's geometric check,
+    :func:`collision_physics`, the case's own physics.
     """
     from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
     from ase_fluidbed.spheres import periodic_lengths
@@ -315,7 +488,7 @@ def run_case(case, *, steps=None, cond_every=10):
                dt_over_St=(case.dt / case.stokes if case.stokes else math.inf),
                n_spheres=None, steps=0, passed=False, failure=None, error=None,
                worst_overlap=0.0, kappa=math.nan, kappa_mm=math.nan, collisions=0,
-               capped_steps=0, seconds=0.0)
+               capped_steps=0, projected_steps=0, seconds=0.0)
     t0 = time.perf_counter()
     failure = None
     try:
@@ -329,12 +502,15 @@ def run_case(case, *, steps=None, cond_every=10):
                                       overlap_tol=DOC_OVERLAP_TOL)
         atoms.get_forces()
         kappas = [_condition(atoms.calc)]
+        collision_steps = []
         for k in range(n_steps):
-            dyn.run(1)
+            with recording_collision_steps(collision_steps):
+                dyn.run(1)
             rec["steps"] += 1
             st = dyn.last_step
             rec["collisions"] += int(st["collisions"])
             rec["capped_steps"] += int(bool(st["capped"]))
+            rec["projected_steps"] += int(bool(collision_steps[-1]["res"].projected))
             v = atoms.calc.solution.terminal_velocities
             if not (np.isfinite(atoms.positions).all() and np.isfinite(atoms.get_velocities()).all()
                     and np.isfinite(v).all()):
@@ -352,6 +528,10 @@ def run_case(case, *, steps=None, cond_every=10):
             failure = f"condition number {rec['kappa']:.3g} > {KAPPA_LIMIT:.3g}"
         if failure is None and case.check is not None:
             failure = case.check(atoms0, atoms)
+        if failure is None:
+            failure = collision_physics(collision_steps)
+        if failure is None and case.physics is not None:
+            failure = case.physics(collision_steps, atoms0, atoms)
     except Exception as exc:  # a stress case reports, never raises
         rec["error"] = f"{type(exc).__name__}: {exc}"
     rec["failure"] = failure

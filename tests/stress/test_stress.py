@@ -211,8 +211,6 @@ SYMMETRY_BUG = ("known limitation: in jammed or deep contact networks at small S
                 "reproducer: 4 free spheres in a 2.3 a wide cell, St = 0, dt = 0.3, chords "
                 "~2 a long, all in speculative contact: the projection stops at its budget of "
                 "4352 and relabelling changes x by 1.6e-3 a)")
-SYMMETRY_XFAIL = (SYMMETRY_BUG + "; not strict: hypothesis' examples depend on which modules "
-                  "are loaded, the stored reproducer is the strict test")
 
 
 def _repro(name):
@@ -562,7 +560,7 @@ def test_fuzz_momentum_bookkeeping(c):
 
 # The quick subset of the permutation property keeps to St >= 1 without touching starts:
 # at small St with touching spheres the kernel's network solve can stop unconverged (see
-# PERMUTATION_BUG), which the slow test and the stored reproducer cover.  Periodic images
+# SYMMETRY_BUG), which the stored reproducer pins (a strict xfail).  Periodic images
 # and translations are checked over every St and gap.
 QUICK_SYMMETRY = dict(stokes=(1.0, 100.0, math.inf), gaps=(None, 1e-3))
 
@@ -626,11 +624,17 @@ def test_fuzz_periodic_images_consistent_slow(c, s):
     check_periodic_images_consistent(c, s)
 
 
-@pytest.mark.xfail(strict=False, reason=SYMMETRY_XFAIL)
 @pytest.mark.slow
 @SLOW
-@given(configurations(max_n=12), st.integers(0, 1000))
+@given(configurations(max_n=12, **QUICK_SYMMETRY), st.integers(0, 1000))
 def test_fuzz_permutation_equivariant_slow(c, seed):
+    """The quick property's domain with more and larger examples, strict.
+
+    Not over every St and gap: there a network projection can stop unconverged and
+    relabelling then moves spheres by up to ~1e-3 a (SYMMETRY_BUG).  That limitation is
+    pinned by the strict xfail of its stored reproducer; this test used to cover it with
+    a non-strict xfail, which passed whatever the kernel did.
+    """
     check_permutation_equivariant(c, seed)
 
 
