@@ -163,7 +163,8 @@ def _resolved(args):
 
 
 def _cmd_sweep(args):
-    from .sweep import FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN, grid, run_sweep
+    from .sweep import (FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN,
+                        full_grid_points, grid, run_sweep)
 
     run = dict(QUICK_RUN if args.grid == "quick" else FULL_RUN)
     for key in ("total_time", "sample_interval"):
@@ -171,12 +172,15 @@ def _cmd_sweep(args):
             run[key] = getattr(args, key)
     preset, extra = _resolved(args)
     run["dt"] = preset.timestep
+    seeds = args.seeds or [0]
     if args.flows or args.stokes_values:
-        points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, args.seeds)
+        points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, seeds)
     elif args.grid == "quick":
-        points = [(u, st, sd) for u, st in QUICK_POINTS for sd in args.seeds]
+        points = [(u, st, sd) for u, st in QUICK_POINTS for sd in seeds]
+    elif args.seeds:
+        points = grid(PAPER_FLOWS, PAPER_STOKES, seeds)
     else:
-        points = grid(PAPER_FLOWS, PAPER_STOKES, args.seeds)
+        points = full_grid_points()
     knobs = {**preset.simulate_knobs(), **extra}
     if args.scene != "paper_bed":
         knobs["scene"] = args.scene
@@ -490,7 +494,9 @@ def build_parser():
                    help="explicit u_inf values [U0] (with --stokes-values: their product)")
     w.add_argument("--stokes-values", type=float, nargs="+", default=None,
                    help="explicit St values")
-    w.add_argument("--seeds", type=int, nargs="+", default=[0], help="bed seeds")
+    w.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="bed seeds (default: 0; the full grid: 0, 1, 2 on the lines of "
+                        "the paper's figures and 0 elsewhere, sweep.full_grid_points)")
     w.add_argument("--total-time", type=float, default=None,
                    help="run length per point [a/U0] (quick 2000, full 5000)")
     w.add_argument("--dt", type=float, default=None,

@@ -7,6 +7,7 @@ Layout of a sweep folder (default ``results/paper_quick``)::
     failures.json                the failure records of this run's failed points
     points/<point_id>/
         trajectory.h5md            H5MD trajectory (written by the simulate callable)
+        series.npz               E(t), H(t), per-segment D, void tracks (committed)
         summary.json             analysis of the trajectory (written last, atomically)
         failure.json             when the point failed (exception, traceback)
         _partial/                the simulate callable's out_dir while it runs
@@ -68,11 +69,47 @@ QUICK_POINTS = tuple(sorted({
     *((0.3, st) for st in (0.1, 1.0, 3.0, 10.0, 30.0, 100.0)),
     *((u, st) for u in (0.2, 0.45) for st in (30.0, 100.0)),
 }))
+#: The lines of the paper's figures in the full grid, run with several seeds: St = 10
+#: against u_inf (Figs. 5, 10, 12) and u_inf = 0.2, 0.3, 0.4 against St (Figs. 6, 7, 11,
+#: 13, 14).
+FULL_LINES = tuple(sorted({
+    *((u, 10.0) for u in PAPER_FLOWS),
+    *((u, st) for u in (0.2, 0.3, 0.4) for st in PAPER_STOKES),
+}))
+#: Seeds of the full grid: on the lines, and at the other points.
+FULL_LINE_SEEDS = (0, 1, 2)
+FULL_OTHER_SEEDS = (0,)
+
+
+def full_grid_points(line_seeds=FULL_LINE_SEEDS, other_seeds=FULL_OTHER_SEEDS):
+    """The full grid's ``(flow, stokes, seed)`` triples in the order they are run.
+
+    ``PAPER_FLOWS x PAPER_STOKES`` (72 points) with ``line_seeds`` on :data:`FULL_LINES`
+    and ``other_seeds`` elsewhere.  Order: every point's first seed (lines first), then
+    the further seeds of the lines — so an interrupted sweep has the whole phase diagram
+    before it has the error bars.
+    """
+    lines = set(FULL_LINES)
+    first = [(u, st) for u, st in FULL_LINES] + [
+        (u, st) for u in PAPER_FLOWS for st in PAPER_STOKES if (u, st) not in lines]
+    out = []
+    for u, st in first:
+        seeds = line_seeds if (u, st) in lines else other_seeds
+        if seeds:
+            out.append((float(u), float(st), int(seeds[0])))
+    for sd in line_seeds[1:]:
+        out += [(float(u), float(st), int(sd)) for u, st in FULL_LINES]
+    for sd in other_seeds[1:]:
+        out += [(float(u), float(st), int(sd)) for u in PAPER_FLOWS for st in PAPER_STOKES
+                if (u, st) not in lines]
+    return out
+
+
 #: Run settings [a/U0] of the quick grid (16 points; ~3 hours on the 2-core reference machine,
 #: whose two cores are hyperthreads: a point takes 6-20 min per worker) and the full grid.
 #: The time step ``dt`` comes from the preset (``ase-fluidbed sweep --preset``).
 QUICK_RUN = dict(total_time=2000.0, sample_interval=1.0)
-FULL_RUN = dict(total_time=5000.0, sample_interval=1.0)
+FULL_RUN = dict(total_time=4000.0, sample_interval=1.0)
 #: The preset sweeps run with (:mod:`ase_fluidbed.presets`): the package's default.
 SWEEP_PRESET = DEFAULT_PRESET
 
@@ -246,7 +283,8 @@ def run_point(flow, stokes, seed, *, out_dir, simulate=None, run_settings=None, 
     settings = {"run": recorded, "simulate": _callable_name(sim), "result": extras}
     summary = summarize_run(final, flow, stokes, seed=seed,
                             seconds=res.get("seconds", wall), steps=res.get("steps"),
-                            settings=settings, **(summarize_kwargs or {}))
+                            settings=settings, series_path=pdir / "series.npz",
+                            **(summarize_kwargs or {}))
     try:
         tpath = os.path.relpath(final, pdir)
     except ValueError:

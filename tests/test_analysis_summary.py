@@ -85,3 +85,32 @@ def test_table_roundtrip_and_aggregation(tmp_path):
     assert agg["E_mean"][0] == pytest.approx(E.mean())
     assert agg["E_err"][0] >= E.std(ddof=1) / np.sqrt(3) - 1e-15
     assert agg["phase"][0] == rows[0]["phase"]
+
+
+def test_summary_components_voids_and_series(tmp_path):
+    t, x, u, mob = bed_arrays(frames=1601)
+    s = summarize_run((t, x, u, mob), 0.3, 10.0, msd=True)
+    # x and z are independent OU processes with D = sigma^2 tau = 0.16 (only the mean
+    # height is pinned); D_p is the horizontal one
+    assert abs(s["D_x"] - 0.16) < 3 * s["D_x_err"]
+    assert abs(s["D_z"] - 0.16) < 3 * s["D_z_err"]
+    assert s["D_p"] == s["D_x"] and s["mu_e"] == pytest.approx(0.3 / s["D_x"])
+    assert s["D_n_segments"] == 8 and s["D_segment"] == pytest.approx(s["time_window"] / 8)
+    assert abs(s["D_msd_sigma"]) < 4 and s["D_msd_ratio"] == pytest.approx(
+        s["D_x"] / s["D_msd"])
+    assert s["void_bubble_rate"] is None          # arrays without a box: no void analysis
+
+    from ase_fluidbed.sweep import synthetic_simulate_point
+
+    r = synthetic_simulate_point(0.3, 10.0, seed=0, total_time=120.0, sample_interval=0.5,
+                                 out_dir=tmp_path, n_mobile=48)
+    s = summarize_run(r["trajectory"], 0.3, 10.0, msd=False,
+                      series_path=tmp_path / "series.npz")
+    assert 0 < s["void_bed_fraction"] < 0.91 and s["void_threshold"] == pytest.approx(
+        s["void_bed_fraction"] / 2)
+    with np.load(tmp_path / "series.npz") as z:
+        assert len(z["t"]) == s["n_frames"] and len(z["E"]) == s["n_frames"]
+        assert z["D_x_segments"].mean() == pytest.approx(s["D_x"], rel=1e-6)
+        # void frames every void_interval = 1 a/U0 over the window, sampled at 0.5
+        assert len(z["void_frame_times"]) == pytest.approx(s["time_window"] + 1, abs=1)
+        assert z["void_phi_hist"].sum() > 0

@@ -100,7 +100,8 @@ def test_run_point_writes_atomically_and_skips(tmp_path):
     pdir = tmp_path / "points" / "u0.2_St10_seed3"
     assert s["status"] == "ok" and s["trajectory"] == os.path.join(
         "points", "u0.2_St10_seed3", "trajectory.h5md")
-    assert sorted(p.name for p in pdir.iterdir()) == ["summary.json", "trajectory.h5md"]
+    assert sorted(p.name for p in pdir.iterdir()) == ["series.npz", "summary.json",
+                                                      "trajectory.h5md"]
     again = run_point(0.2, 10.0, 3, out_dir=tmp_path, simulate=None,   # never imported
                       run_settings=SETTINGS, summarize_kwargs=FAST)
     assert again["skipped"] is True

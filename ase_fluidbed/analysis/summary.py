@@ -23,26 +23,39 @@ import numpy as np
 from .phases import DEFAULTS as PHASE_DEFAULTS
 from .phases import classify_phase
 from .statistics import non_gaussian_parameter
+from .transport import diffusion_by_component, segment_length_scan
 from .timeseries import (as_trajectory, components_name, effective_viscosity, energy_series,
                          given_window, height_series, height_variance, inplane_components,
                          msd_diffusion, regular_window, window_average,
                          zero_frequency_diffusion)
 
+#: Scalars of :func:`~ase_fluidbed.analysis.voids.void_statistics` kept in the summary
+#: (as ``void_<name>``; NaN for 3D scenes, where the planar void analysis does not apply).
+VOID_SCALARS = ("bed_fraction", "threshold", "bubble_rate", "bubbles_per_frame",
+                "bubble_area", "rise_velocity", "lifetime", "rise_distance",
+                "channel_fraction", "channel_persistence", "channel_longest", "gap_height")
+#: Arrays of the void analysis written to the series file (``void_<name>``).
+VOID_ARRAYS = ("track_area", "track_rise", "track_lifetime", "track_climb", "track_z0",
+               "frame_times", "frame_bubbles", "frame_channel", "frame_gap", "phi_hist")
+
 #: Columns every summary has, in table order (``settings.*`` and extras follow).
 SUMMARY_COLUMNS = (
     "flow", "stokes", "seed", "status", "phase",
     "E_mean", "E_err", "E_std", "H_mean", "H_err", "H_std", "V_H", "V_H_err",
-    "D_p", "D_p_err", "D_p_sphere_err", "D_p_block_err", "D_p_paper",
-    "D_p_x", "D_p_y", "D_p_z", "D_p_fft", "D_msd", "D_msd_err",
+    "D_p", "D_p_err", "D_x", "D_x_err", "D_z", "D_z_err", "D_segment", "D_n_segments",
+    "tau_x", "tau_z", "D_x_bias", "D_msd", "D_msd_err", "D_msd_ratio", "D_msd_sigma",
+    "D_p_window", "D_p_window_err", "D_p_sphere_err", "D_p_block_err", "D_p_paper",
+    "D_p_x", "D_p_y", "D_p_z", "D_p_fft",
     "mu_e", "mu_e_err", "c4c2", "c4c2_err", "Ux_mean", "C2", "C4",
     "time_window", "t_start", "t_end", "t_peak", "t_min", "window_method",
     "n_frames", "n_window_frames", "n_mobile", "components", "sample_interval_observed",
     "steps", "seconds", "package_version", "error",
-)
+) + tuple(f"void_{k}" for k in VOID_SCALARS)
 
 #: Columns that carry an error column ``<name>_err`` (averaged over seeds accordingly).
 VALUE_ERRORS = {"E_mean": "E_err", "H_mean": "H_err", "V_H": "V_H_err", "D_p": "D_p_err",
-                "mu_e": "mu_e_err", "c4c2": "c4c2_err", "D_msd": "D_msd_err"}
+                "D_x": "D_x_err", "D_z": "D_z_err", "mu_e": "mu_e_err", "c4c2": "c4c2_err",
+                "D_msd": "D_msd_err", "D_p_window": "D_p_window_err"}
 
 
 def _version():
@@ -63,16 +76,25 @@ def _num(v):
 def summarize_run(source, flow, stokes, *, seed=None, window=None, window_kwargs=None,
                   components="auto", remove_drift="com", d_method="auto", n_blocks=20,
                   msd=True, msd_max_frames=1000, phase_kwargs=None, seconds=None,
-                  steps=None, settings=None):
+                  steps=None, settings=None, voids=True, void_interval=1.0,
+                  series_path=None, msd_blocks=4):
     """Observables of one run with errors (paper Sec. III A--B).
 
     Steps: ``E(t)``, ``H(t)`` from the mobile spheres; the window ``Delta T``
     (:func:`~ase_fluidbed.analysis.timeseries.regular_window`, or ``window``); window
-    averages with blocking errors; ``V_H``; ``D_p`` (per-dimension normalization,
-    :func:`~ase_fluidbed.analysis.timeseries.zero_frequency_diffusion`) and, with
-    ``msd=True``, the ``EinsteinMSD`` slope ``D_msd`` over the same window as a
-    cross-check; ``mu_e = u_inf / D_p`` (eq. 11); ``C4/C2^2`` of ``U_x`` (Sec. III B);
-    the phase (:func:`~ase_fluidbed.analysis.phases.classify_phase`).
+    averages with blocking errors; ``V_H``; the diffusion coefficient per component by
+    Bartlett segment averaging of the paper's zero-frequency estimator
+    (:func:`~ase_fluidbed.analysis.transport.diffusion_by_component`): ``D_x`` and
+    ``D_z`` apart, ``D_p`` the mean over the unbounded (horizontal) components — ``D_x``
+    in a planar bed — which is what ``mu_e = u_inf / D_p`` (eq. 11) and the fits use;
+    with ``msd=True`` the ``EinsteinMSD`` slope ``D_msd`` of the same components over
+    the same window, its error from the scatter over ``msd_blocks`` sub-windows, and the
+    ratio ``D_p / D_msd`` with its distance in combined sigmas; the single-window
+    estimator of earlier versions as ``D_p_window``
+    (:func:`~ase_fluidbed.analysis.timeseries.zero_frequency_diffusion`, x and z
+    together); ``C4/C2^2`` of ``U_x`` (Sec. III B, block jackknife); the void statistics
+    of a planar bed (:func:`~ase_fluidbed.analysis.voids.void_statistics_of_frames`,
+    ``void_*`` keys); the phase (:func:`~ase_fluidbed.analysis.phases.classify_phase`).
 
     Parameters
     ----------
@@ -108,6 +130,17 @@ def summarize_run(source, flow, stokes, *, seed=None, window=None, window_kwargs
         Integration steps of the run (default: from the file's step counter).
     settings : dict, optional
         Run settings, stored under ``"settings"``.
+    voids : bool
+        Void statistics of a planar bed (default True; skipped for 3D scenes).
+    void_interval : float
+        Frame spacing [a/U0] the void tracking uses (every n-th frame, n >= 1).
+    series_path : str or os.PathLike, optional
+        Write the time series and per-track arrays here (``.npz``: ``t``, ``E``, ``H``
+        of the whole run, ``D_x_segments``, ``D_z_segments`` and the ``void_*`` arrays
+        of :data:`VOID_ARRAYS`) -- the committed record from which window choices and
+        void thresholds can be revisited without the trajectory.
+    msd_blocks : int
+        Sub-windows for the error of ``D_msd`` (default 4).
 
     Returns
     -------
@@ -142,22 +175,42 @@ def summarize_run(source, flow, stokes, *, seed=None, window=None, window_kwargs
     Va = height_variance(H, w)
     comps = inplane_components(tr.positions, mob) if components == "auto" else \
         tuple(components)
+    horiz = tuple(c for c in comps if c != 2) or comps
     dp = zero_frequency_diffusion(t[sl], tr.velocities[sl], mob, positions=tr.positions[sl],
                                   components=comps, remove_drift=remove_drift,
                                   method=d_method)
     dp_fft = zero_frequency_diffusion(t[sl], tr.velocities[sl], mob, components=comps,
                                       remove_drift=remove_drift, method="fft", n_blocks=0)
-    mu, mu_err = effective_viscosity(flow, dp.D_p, dp.error)
+    try:
+        seg = diffusion_by_component(t[sl], tr.positions[sl], tr.velocities[sl], mob,
+                                     components=comps, remove_drift=remove_drift)
+        per = np.mean([seg["xyz"[c]].per_segment for c in horiz], axis=0)
+        D_h, D_h_err = float(per.mean()), float(per.std(ddof=1) / np.sqrt(len(per)))
+    except ValueError as exc:     # a window too short for 8 segments of >= 2 frames
+        warnings.warn(f"no segment-averaged D: {exc}", RuntimeWarning, stacklevel=2)
+        seg, D_h, D_h_err = {}, float("nan"), float("nan")
+    first = seg.get("xyz"[horiz[0]])
+    mu, mu_err = effective_viscosity(flow, D_h, D_h_err)
     ng = non_gaussian_parameter(tr.velocities[sl], mob, component=0, n_blocks=n_blocks)
     d_msd = d_msd_err = None
     if msd:
         try:
-            d_msd, d_msd_err = msd_diffusion(t[sl], tr.positions[sl], mob, components=comps,
-                                             max_frames=msd_max_frames,
-                                             remove_drift=remove_drift)
+            d_msd, d_msd_err = _msd_with_blocks(t[sl], tr.positions[sl], mob, horiz,
+                                                msd_max_frames, remove_drift, msd_blocks)
         except Exception as exc:  # noqa: BLE001 - a cross-check must not kill the summary
             warnings.warn(f"EinsteinMSD cross-check failed: {exc}", RuntimeWarning,
                           stacklevel=2)
+    ratio = sigma = None
+    if d_msd is not None and d_msd > 0:
+        ratio = D_h / d_msd
+        sigma = (D_h - d_msd) / math.hypot(D_h_err, d_msd_err or 0.0) \
+            if math.hypot(D_h_err, d_msd_err or 0.0) > 0 else None
+    vstats = None
+    if voids:
+        try:
+            vstats = _void_summary(t[sl], tr, mob, comps, void_interval)
+        except Exception as exc:  # noqa: BLE001 - structure must not cost the run's summary
+            warnings.warn(f"void statistics failed: {exc}", RuntimeWarning, stacklevel=2)
     pk = {**PHASE_DEFAULTS, **(phase_kwargs or {})}
     phase = classify_phase(Ea.mean, Va.mean, flow, **pk)
     if steps is None and tr.steps is not None and len(tr.steps):
@@ -167,14 +220,25 @@ def summarize_run(source, flow, stokes, *, seed=None, window=None, window_kwargs
                 "window_kwargs": window_kwargs or {}, "components": components_name(comps),
                 "remove_drift": dp.drift, "d_method": dp.method, "n_blocks": n_blocks,
                 "msd": bool(msd), "msd_max_frames": msd_max_frames, "phase": pk,
-                "window_smooth": w.smooth}
+                "window_smooth": w.smooth, "voids": bool(voids),
+                "void_interval": void_interval, "msd_blocks": msd_blocks,
+                "D_estimator": "bartlett-segments"}
     out = {
         "flow": float(flow), "stokes": float(stokes),
         "seed": None if seed is None else int(seed), "status": "ok", "phase": phase,
         "E_mean": _num(Ea.mean), "E_err": _num(Ea.error), "E_std": _num(Ea.std),
         "H_mean": _num(Ha.mean), "H_err": _num(Ha.error), "H_std": _num(Ha.std),
         "V_H": _num(Va.mean), "V_H_err": _num(Va.error),
-        "D_p": _num(dp.D_p), "D_p_err": _num(dp.error),
+        "D_p": _num(D_h), "D_p_err": _num(D_h_err),
+        **{f"D_{k}{e}": _num(getattr(seg[k], a)) if k in seg else None
+           for k in "xz" for e, a in (("", "D"), ("_err", "error"))},
+        "D_segment": _num(first.segment_length) if first else None,
+        "D_n_segments": int(first.n_segments) if first else None,
+        "tau_x": _num(seg["x"].tau) if "x" in seg else None,
+        "tau_z": _num(seg["z"].tau) if "z" in seg else None,
+        "D_x_bias": _num(seg["x"].bias) if "x" in seg else None,
+        "D_msd_ratio": _num(ratio), "D_msd_sigma": _num(sigma),
+        "D_p_window": _num(dp.D_p), "D_p_window_err": _num(dp.error),
         "D_p_sphere_err": _num(dp.sphere_error), "D_p_block_err": _num(dp.block_error),
         "D_p_paper": _num(dp.D_paper),
         "D_p_x": _num(dp.per_component.get("x")), "D_p_y": _num(dp.per_component.get("y")),
@@ -192,7 +256,60 @@ def summarize_run(source, flow, stokes, *, seed=None, window=None, window_kwargs
         "seconds": _num(seconds), "package_version": _version(), "error": None,
         "settings": {**(settings or {}), "analysis": analysis},
     }
+    out.update({f"void_{k}": _num(vstats[k]) if vstats else None for k in VOID_SCALARS})
+    if series_path is not None:
+        try:
+            scan = segment_length_scan(t[sl], tr.positions[sl], mob, component=horiz[0],
+                                       remove_drift=remove_drift) if seg else None
+        except ValueError:          # a window too short for 64 segments
+            scan = None
+        _write_series(series_path, t, E, H, seg, vstats, scan)
     return out
+
+
+def _msd_with_blocks(t, x, mob, comps, max_frames, remove_drift, n_blocks):
+    """``EinsteinMSD`` slope over the window; error: the larger of the regression error
+    and the scatter of the slopes over ``n_blocks`` sub-windows, ``std / sqrt(n)``."""
+    d, d_err = msd_diffusion(t, x, mob, components=comps, max_frames=max_frames,
+                             remove_drift=remove_drift)
+    edges = np.linspace(0, len(t), int(n_blocks) + 1).astype(int)
+    if n_blocks >= 2 and edges[1] - edges[0] >= 16:
+        per = [msd_diffusion(t[a:b], x[a:b], mob, components=comps,
+                             max_frames=max(16, max_frames // n_blocks),
+                             remove_drift=remove_drift)[0]
+               for a, b in zip(edges[:-1], edges[1:])]
+        d_err = max(d_err, float(np.std(per, ddof=1) / np.sqrt(len(per))))
+    return d, d_err
+
+
+def _void_summary(t, tr, mob, comps, interval):
+    """Void statistics of the window's frames of a planar bed (None for 3D scenes)."""
+    from .voids import void_statistics_of_frames
+
+    if 1 in comps or len(t) < 4 or tr.box is None:
+        return None
+    i0 = int(np.searchsorted(tr.times, t[0] - 1e-9))
+    dt = float(np.median(np.diff(t)))
+    every = max(1, int(round(interval / dt))) if dt > 0 else 1
+    idx = np.arange(i0, i0 + len(t))[::every]
+    bottom = float(tr.positions[0][~mob, 2].max()) if (~mob).any() else 0.0
+    return void_statistics_of_frames(tr.times[idx], tr.positions[idx][:, mob],
+                                     float(tr.box[0]), bottom=bottom)
+
+
+def _write_series(path, t, E, H, seg, vstats, scan=None):
+    arrays = {"t": np.asarray(t, np.float32), "E": np.asarray(E, np.float32),
+              "H": np.asarray(H, np.float32)}
+    for k, v in seg.items():
+        arrays[f"D_{k}_segments"] = np.asarray(v.per_segment, np.float64)
+    if scan is not None:
+        arrays["D_scan_length"], arrays["D_scan_x"], arrays["D_scan_x_err"] = scan
+    for k in VOID_ARRAYS if vstats else ():
+        v = np.asarray(vstats[k])
+        arrays[f"void_{k}"] = v.astype(np.float32) if v.dtype.kind == "f" else v
+    tmp = os.fspath(path) + f".tmp-{os.getpid()}.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
 
 
 # ------------------------------------------------------------------- the table

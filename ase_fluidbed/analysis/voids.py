@@ -35,6 +35,9 @@ import numpy as np
 DISC_AREA = np.pi
 """Area of a unit sphere's disc in the x-z plane [a^2]."""
 
+PHI_BINS = np.linspace(0.0, 1.0, 51)
+"""Bin edges of the solid-fraction histogram ``phi_hist`` (fixed, so runs add up)."""
+
 
 class SolidFraction(NamedTuple):
     """A coarse-grained solid (area) fraction field on the x-z plane."""
@@ -275,12 +278,19 @@ def void_statistics(trajectory, *, t_start=None, t_end=None, every=2, spacing=1.
     Returns
     -------
     dict
-        ``bed_fraction``, ``threshold``, ``bubble_rate`` (bubbles per a/U0),
-        ``bubbles_per_frame``, ``bubble_area`` (mean over tracks, a^2),
+        Scalars: ``bed_fraction``, ``threshold``, ``bubble_rate`` (tracked bubbles per
+        a/U0), ``bubbles_per_frame``, ``bubble_area`` (mean over tracks, a^2),
         ``rise_velocity`` (median over tracks, U0), ``lifetime`` (median, a/U0),
-        ``channel_fraction`` (fraction of frames with a spanning channel), and the
-        per-track arrays ``track_area``, ``track_rise``, ``track_lifetime`` and the
-        sampled ``phi_values`` for histograms.
+        ``rise_distance`` (median height a bubble climbs while tracked, a),
+        ``channel_fraction`` (fraction of frames with a spanning channel),
+        ``channel_persistence`` and ``channel_longest`` (mean and longest run of
+        consecutive frames with a channel, a/U0), ``gap_height`` (mean over frames of
+        how far above the distributor a closed void rooted at it reaches, a: the gap
+        from which bubbles and channels grow, paper Sec. III A).  Arrays: per track
+        ``track_area``, ``track_rise``, ``track_lifetime``, ``track_climb``,
+        ``track_z0`` (height of first detection); per analysed frame ``frame_times``,
+        ``frame_bubbles``, ``frame_channel``, ``frame_gap``; ``phi_hist`` (counts of the field's
+        values in :data:`PHI_BINS`) and a subsample ``phi_values``.
     """
     from .timeseries import as_trajectory
 
@@ -317,23 +327,48 @@ def void_statistics_of_frames(times, positions, lx, *, bottom=1.0, spacing=1.0, 
     phis = np.array([f.phi for f in fields])
     bed = bed_solid_fraction(phis)
     thr = 0.5 * bed if threshold is None else float(threshold)
-    per_frame, n_channel = [], 0
+    per_frame, channel_flags, gaps = [], [], []
     for f in fields:
-        b, c = bubbles_and_channels(find_voids(f, thr, bottom=bottom), min_area)
+        voids = find_voids(f, thr, bottom=bottom)
+        b, c = bubbles_and_channels(voids, min_area)
         per_frame.append(b)
-        n_channel += bool(c)
+        channel_flags.append(bool(c))
+        # the thin fluid layer between distributor and bed is always there; a gap is
+        # how far a closed void rooted at the distributor reaches up into the bed
+        gaps.append(max([v.z_max - bottom for v in voids
+                         if v.touches_bottom and not v.open_top], default=0.0))
+    channel_flags = np.array(channel_flags, bool)
+    gaps = np.array(gaps, float)
     tracks = [k for k in track_bubbles(t[idx], per_frame, lx, max_jump)
               if k.lifetime >= min_lifetime]
     span = float(t[idx[-1]] - t[idx[0]])
     areas = np.array([k.area.mean() for k in tracks])
     rises = np.array([k.rise_velocity for k in tracks])
     lives = np.array([k.lifetime for k in tracks])
+    climb = np.array([k.z[-1] - k.z[0] for k in tracks])
+    z0 = np.array([k.z[0] for k in tracks])
+    runs = _run_lengths(channel_flags) * (span / max(1, len(idx) - 1))
+    hist, _ = np.histogram(phis, bins=PHI_BINS)
     return dict(bed_fraction=bed, threshold=thr, n_frames=len(idx), window=span,
                 bubble_rate=len(tracks) / span if span > 0 else float("nan"),
                 bubbles_per_frame=float(np.mean([len(b) for b in per_frame])),
                 bubble_area=float(areas.mean()) if len(areas) else float("nan"),
                 rise_velocity=float(np.median(rises)) if len(rises) else float("nan"),
                 lifetime=float(np.median(lives)) if len(lives) else float("nan"),
-                channel_fraction=n_channel / len(idx), track_area=areas,
-                track_rise=rises, track_lifetime=lives,
+                rise_distance=float(np.median(climb)) if len(climb) else float("nan"),
+                channel_fraction=float(channel_flags.mean()),
+                channel_persistence=float(runs.mean()) if len(runs) else 0.0,
+                channel_longest=float(runs.max()) if len(runs) else 0.0,
+                gap_height=float(np.mean(gaps)),
+                track_area=areas, track_rise=rises, track_lifetime=lives,
+                track_climb=climb, track_z0=z0, frame_times=t[idx],
+                frame_bubbles=np.array([len(b) for b in per_frame]),
+                frame_channel=channel_flags, frame_gap=gaps, phi_hist=hist,
                 phi_values=phis[:, : max(1, int(np.ceil(z_max / spacing)))].ravel()[::7])
+
+
+def _run_lengths(flags):
+    """Lengths (in frames) of the runs of consecutive True values of ``flags``."""
+    f = np.r_[False, np.asarray(flags, bool), False].astype(np.int8)
+    d = np.diff(f)
+    return (np.flatnonzero(d == -1) - np.flatnonzero(d == 1)).astype(float)
