@@ -112,7 +112,7 @@ def write_fits(results_dir, fits):
 
 
 def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
-                 energy_method="fluidized", figures=True):
+                 energy_method="fluidized", figures=True, numerics=None):
     """Fit, plot and write ``report.md`` for a sweep folder.
 
     Parameters
@@ -127,6 +127,13 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         How eq. (6) treats fixed-phase points (:func:`~ase_fluidbed.analysis.fits.fit_energy_flow`).
     figures : bool
         Draw the figures (default True).
+    numerics : str or os.PathLike, optional
+        ``bench_throughput.json`` whose lubrication-range and corner comparisons the
+        report quotes (default: none).
+
+    Phases are those of the grid (:func:`ase_fluidbed.report_sections.classify_table`):
+    ``summary.csv`` gets them in its ``phase`` column (the per-run criterion moves to
+    ``phase_run``) and ``phases.json`` the cuts they come from; the fits use them.
 
     Returns
     -------
@@ -135,16 +142,29 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     """
     from . import __version__
 
+    from .report_sections import (claims, claims_section, classify_table, numerics_section,
+                                  phase_section, phases_record)
+
     rd = Path(results_dir)
     t = read_table(rd / "summary.csv") if table is None else table
-    fits, _ = fit_all(t, stokes_ref=stokes_ref, flow_ref=flow_ref,
-                      energy_method=energy_method)
+    t, agg, grid = classify_table(t)
+    _restamp_phases(rd / "summary.csv", t)
+    from .analysis.summary import atomic_write_text
+
+    atomic_write_text(rd / "phases.json",
+                      json.dumps(_jsonable(phases_record(agg, grid)), indent=1) + "\n")
+    fits, results = fit_all(t, stokes_ref=stokes_ref, flow_ref=flow_ref,
+                            energy_method=energy_method)
+    verdicts = claims(fits, results, agg, flow_ref=flow_ref)
+    fits["claims"] = verdicts
     write_fits(rd, fits)
     figs = {}
     if figures:
         from .plots import make_figures
+        from .report_figures import structure_figures
 
         figs = make_figures(rd, t, fits)
+        figs.update(structure_figures(rd, t, grid))
 
     n = len(t.get("flow", []))
     status = np.asarray(t.get("status", np.array(["ok"] * n, object)), object)
@@ -171,6 +191,8 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
             f"{k.removeprefix('settings.run.')} = "
             f"{', '.join(_fmt_setting(v) for v in _unique(t, k)) or 'default'}"
             for k in run_cols) + ".\n")
+    L += claims_section(verdicts)
+    L += phase_section(agg, grid)
     L.append("## Paper vs this run\n")
     L.append("| quantity | paper | this run ± error | settings |")
     L.append("|---|---|---|---|")
@@ -200,6 +222,8 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
                              f"A_E = {_fmt(b['A_E'], b['A_E_err'])}" for b in by) + ".\n")
     L += _methods(t)
     L += _msd_check(t)
+    if numerics is not None:
+        L += numerics_section(numerics)
     if figs:
         L.append("## Figures\n")
         for name, f in figs.items():
@@ -214,6 +238,44 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
 
     atomic_write_text(path, "\n".join(L) + "\n")
     return path
+
+
+def _restamp_phases(path, table):
+    """Write the grid's ``phase`` (and the per-run ``phase_run``) into ``summary.csv``."""
+    import csv
+    import io
+
+    from .analysis.summary import atomic_write_text
+
+    path = Path(path)
+    if not path.exists():
+        return
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    if not rows or "phase" not in rows[0]:
+        return
+    head, body = rows[0], rows[1:]
+    if "phase_run" not in head:
+        head = head[: head.index("phase") + 1] + ["phase_run"] + head[head.index("phase") + 1:]
+        body = [r[: rows[0].index("phase") + 1] + [r[rows[0].index("phase")]]
+                + r[rows[0].index("phase") + 1:] for r in body]
+    ip, ir = head.index("phase"), head.index("phase_run")
+    iu, isx, isd = head.index("flow"), head.index("stokes"), head.index("seed")
+    look = {(float(u), float(s), sd): (p, pr) for u, s, sd, p, pr in
+            zip(table["flow"], table["stokes"],
+                [str(_seed(x)) for x in table.get("seed", [None] * len(table["flow"]))],
+                table["phase"], table["phase_run"])}
+    for r in body:
+        try:
+            key = (float(r[iu]), float(r[isx]), str(_seed(float(r[isd]) if r[isd] else None)))
+        except ValueError:
+            continue
+        if key in look:
+            r[ip] = look[key][0] or ""
+            r[ir] = look[key][1] or ""
+    buf = io.StringIO()
+    csv.writer(buf).writerows([head] + body)
+    atomic_write_text(path, buf.getvalue())
 
 
 def _fmt_setting(v):
@@ -238,16 +300,26 @@ def _methods(t):
         "- **Errors of averages**: Flyvbjerg–Petersen blocking with the Lee et al. "
         "(2011) block-size rule (Ē, H̄, V_H); delete-one-block jackknife over 20 time "
         "blocks (C4/C2²); Ē's paper-style error bar is E_std in `summary.csv`.",
-        "- **D_p** (`analysis.timeseries.zero_frequency_diffusion`): "
-        "Ũ_c(0) = (1/√T)∫U_c dt over ΔT, D_p = (1/2d)(1/N_M)Σ_α Σ_c |Ũ_c^α(0)|² over "
-        f"the in-plane components ({first('components')}), so that MSD = 2 d D_p t; the "
-        "paper's literal sum is D_p_paper = d·D_p. The bed's centre-of-mass velocity is "
-        "subtracted. D_p_err = max(per-sphere scatter/√N_M, scatter over 8 sub-windows). "
-        "μ_e = u∞/D_p, error propagated from D_p.",
-        "- **Phases** (`analysis.phases`): fixed if Ē < "
-        f"{first('settings.analysis.phase.fixed_fraction', '0.01')}·u∞² (or < "
-        f"{first('settings.analysis.phase.fixed_floor', '1e-06')} U0²); otherwise bubbling if "
-        f"V_H ≥ {first('settings.analysis.phase.vh_threshold', '0.05')} a², else channeling.",
+        "- **D_p** (`analysis.transport`): the paper's zero-frequency estimator "
+        "|Ũ_c(0)|² = (∫U_c dt)²/T averaged Bartlett-style over 8 consecutive segments of "
+        "ΔT (T_s = ΔT/8, a few hundred a/U0: longer than the overshoot of the x "
+        "displacement by the convection rolls), per component: D_x (x periodic and "
+        "unbounded: a true diffusion coefficient) and D_z (z bounded by gravity: its ω = 0 "
+        "power falls as 1/T_s, reported at the same T_s, not used in fits). "
+        "D_p = D_x in a planar bed (the mean of the horizontal components in 3D); its "
+        "error is the scatter of the 8 segment values/√8. μ_e = u∞/D_p (eq. 11). The "
+        "single-window estimator of earlier reports is kept as D_p_window; D(T_s) at "
+        "T_s = ΔT/8 … ΔT/64 is in each point's series.npz. The bed's centre-of-mass "
+        f"velocity is subtracted. Components of the runs: {first('components')}.",
+        "- **Phases** (`analysis.classify`, section *Phases from structure*): cuts learned "
+        "from the grid's own distributions; the per-run criterion of `analysis.phases` "
+        "(V_H ≥ "
+        f"{first('settings.analysis.phase.vh_threshold', '0.05')} a²) is kept as "
+        "`phase_run` in `summary.csv`.",
+        "- **Voids** (`analysis.voids`): solid-fraction field on a 1 a grid (Gaussian "
+        "kernel 1.5 a), voids where φ < half the bed's modal φ, bubbles = closed voids of "
+        "≥ 2 disc areas off the distributor, channels = voids joining the freeboard to the "
+        "distributor; bubbles tracked frame to frame (1 a/U0) by nearest centroid.",
         "- **Fits** (`analysis.fits`): `curve_fit` with the point errors as σ "
         "(absolute), errors from the covariance inflated by √(χ²/dof) when > 1; eq. 6 on "
         "the fluidized points; Arrhenius fits on fluidized points; eq. 18 on bubbling "

@@ -44,6 +44,9 @@ OBSERVABLES = (("E_mean", "E_err", "Ē", 0.03), ("H_mean", "H_err", "H̄", 0.03)
                ("V_H", "V_H_err", "V_H", 0.20), ("c4c2", "c4c2_err", "C4/C2²", 0.20),
                ("D_x", "D_x_err", "D_x", 0.20))
 POINTS = ((0.3, 10.0), (0.3, 1.0), (0.15, 10.0))
+# the corners of the paper's grid, where the issue-13 table did not look (issue 14's
+# spot check of the fast preset against the paper preset)
+CORNERS = ((0.05, 0.1), (0.05, 100.0), (0.8, 0.1), (0.8, 100.0))
 # void statistics (analysis.voids): compared too, outside the pass criterion (no in-run
 # error: the seed scatter is their error)
 STRUCTURE = (("bubble_rate", "bubbles per a/U0"), ("rise_velocity", "rise velocity [U0]"),
@@ -245,7 +248,9 @@ def markdown(result):
                       f"to the first steps; with the cache written: {cc['warm']:.1f} s."]
     for title, block in (("Accuracy against the paper preset", result["accuracy"]),
                          ("Lubrication range against the fast preset's 4 a",
-                          result["lubrication"])):
+                          result["lubrication"]),
+                         ("The grid's corners: fast against paper (issue 14)",
+                          result.get("corners") or {})):
         lines += ["", f"## {title}", ""]
         for s, c in block.items():
             verdict = "passes" if c["passes"] else (
@@ -327,7 +332,8 @@ def main(argv=None):
     path = RESULTS / "bench_throughput.json"
     old = json.loads(path.read_text()) if path.exists() else {}
     table, lub = accuracy(runs)
-    result = dict(old, accuracy=table, lubrication=lub,
+    corners = {"fast": compare(runs, "fast", points=CORNERS)}
+    result = dict(old, accuracy=table, lubrication=lub, corners=corners,
                   structure={s: structure(runs, s) for s in table})
     if not args.accuracy_only:
         names = ["fast", "paper", "reference"] + [s for s in table if s not in ("fast",)]

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from ase_fluidbed import plots
+from ase_fluidbed import plots, report_figures
 from ase_fluidbed.analysis.fits import FIT_KEYS
 from ase_fluidbed.analysis.summary import read_table
 from ase_fluidbed.report import write_report
@@ -39,9 +39,28 @@ def test_report_fits_and_figures(sweep_dir):
     # the synthetic bed has u_c = 0.1, A_E = 1
     assert abs(fits["u_c"]["value"] - 0.1) < 4 * fits["u_c"]["error"] + 0.01
     figs = sorted(p.name for p in (sweep_dir / "figures").iterdir())
-    assert len(figs) == len(plots.FIGURES)
-    for name in plots.FIGURES:
-        assert f"figures/{name}.png" in text
+    assert len(figs) == len(plots.FIGURES) + len(report_figures.CAPTIONS) - 1
+    for name in (*plots.FIGURES, *report_figures.CAPTIONS):
+        if name != "bubble_distributions":
+            assert f"figures/{name}.png" in text
+    # the synthetic spheres move independently: no bubble is ever tracked, and the
+    # report says why the figure is missing instead of drawing an empty one
+    assert "no series.npz with bubble tracks" in text
+    # the synthetic bed's phases are known by construction: at rest below u_c = 0.1,
+    # H(t) oscillating (V_H = 0.18 a^2) for St >= 5 and nearly still (4.5e-4 a^2) below;
+    # the grid's cuts must find exactly that, and the transition between St = 2 and 10
+    t = read_table(sweep_dir)
+    want = np.where(t["flow"] < 0.1, "fixed",
+                    np.where(t["stokes"] >= 5, "bubbling", "channeling"))
+    assert list(t["phase"]) == list(want)
+    assert 2.0 < fits["st_transition"]["value"] < 10.0
+    phases = json.loads((sweep_dir / "phases.json").read_text())
+    assert phases["cuts"]["log_vh"]["splits"] and len(phases["points"]) == 25
+    verdicts = {c["claim"]: c["verdict"] for c in fits["claims"]}
+    # u_c = 0.1 at every St by construction; C_H of a bed whose H-bar does not grow
+    # with ln St cannot match the paper's 3.087
+    assert verdicts["u_c independent of St"] == "reproduced"
+    assert verdicts["C_H"] == "differs"
 
 
 def test_individual_plots_return_figures(sweep_dir):

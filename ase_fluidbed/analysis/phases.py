@@ -38,8 +38,11 @@ FIXED = "fixed"
 CHANNELING = "channeling"
 BUBBLING = "bubbling"
 TRANSITION = "transition"
-PHASES = (FIXED, CHANNELING, TRANSITION, BUBBLING)
-FLUIDIZED = (CHANNELING, TRANSITION, BUBBLING)
+FLUIDIZED_UNRESOLVED = "fluidized"
+"""Fluidized, but the grid's data do not split it into channeling and bubbling
+(:func:`ase_fluidbed.analysis.classify.classify_grid`)."""
+PHASES = (FIXED, FLUIDIZED_UNRESOLVED, CHANNELING, TRANSITION, BUBBLING)
+FLUIDIZED = (FLUIDIZED_UNRESOLVED, CHANNELING, TRANSITION, BUBBLING)
 
 DEFAULTS = {"fixed_fraction": 0.01, "fixed_floor": 1e-6, "vh_threshold": 0.05,
             "transition_band": None}

@@ -67,6 +67,8 @@ class Void(NamedTuple):
     """Connected to the freeboard above the bed."""
     touches_bottom: bool
     """Reaches within ``bottom_gap`` of the distributor."""
+    label: int = 0
+    """Its region's id in :func:`void_labels` of the same field and threshold."""
 
 
 def solid_fraction(positions, lx, *, z_max, spacing=1.0, kernel=1.5, radius=1.0):
@@ -144,6 +146,12 @@ def _label_periodic(mask):
     return roots[lab]
 
 
+def void_labels(field, threshold):
+    """(nz, nx) int array: the id of the connected void region of each cell (0: solid),
+    regions joined across the periodic x boundary."""
+    return _label_periodic(np.asarray(field.phi) < threshold)
+
+
 def find_voids(field, threshold, *, bottom=1.0, bottom_gap=3.0):
     """Connected regions of ``phi < threshold`` (module docstring, 2).
 
@@ -163,7 +171,7 @@ def find_voids(field, threshold, *, bottom=1.0, bottom_gap=3.0):
     """
     phi = field.phi
     nz, nx = phi.shape
-    lab = _label_periodic(phi < threshold)
+    lab = void_labels(field, threshold)
     top = set(np.unique(lab[-1])) - {0}
     zc = (np.arange(nz) + 0.5) * field.dz
     xc = (np.arange(nx) + 0.5) * field.dx
@@ -177,7 +185,8 @@ def find_voids(field, threshold, *, bottom=1.0, bottom_gap=3.0):
         out.append(Void(area=float(len(iz) * field.dx * field.dz), x=float(x),
                         z=float(zc[iz].mean()), z_min=float(zc[iz].min() - 0.5 * field.dz),
                         z_max=float(zc[iz].max() + 0.5 * field.dz), open_top=bool(r in top),
-                        touches_bottom=bool(zc[iz].min() - 0.5 * field.dz < bottom + bottom_gap)))
+                        touches_bottom=bool(zc[iz].min() - 0.5 * field.dz < bottom + bottom_gap),
+                        label=int(r)))
     return out
 
 

@@ -1,0 +1,214 @@
+"""The paper's claims, our number for each, its distance from the paper and a verdict.
+
+Every claim of Ichiki & Hayakawa's Sec. III--IV is turned into a test on the fits of
+:func:`~ase_fluidbed.analysis.fits.fit_all` and the seed-aggregated table:
+
+=====================================  ==============================================
+claim                                  test
+=====================================  ==============================================
+u_c independent of St                  chi^2 of the u_c(St) values about their mean
+E-bar linear in u_inf above u_c        chi^2/dof of the eq. (6) fit at St = 10
+E-bar(St) peaks near the transition    St of the largest E-bar against the transition
+transition near St = 5 at u = 0.3      ln(St*/5) against its error
+epsilon = 0.113 +- 0.017 (eq. 13)      (ours - paper) / combined error
+epsilon' = 0.175 +- 0.045 (eq. 16)     the same
+H-bar flat in the channeling phase     slope of H-bar against ln St over channeling
+C_H = 3.087 +- 0.055 (eq. 18)          (ours - paper) / combined error
+D_H = 16.51 +- 0.14 (eq. 18)           the same
+C_H proportional to u_inf              intercept of C_H(u_inf) against 0
+=====================================  ==============================================
+
+Verdicts: **reproduced** when the test is passed within 2 combined sigmas (or a chi^2
+with p > 0.01), **differs** beyond 3 sigmas (p < 0.001), **marginal** in between, and
+**not resolved** when our error is too large to tell (larger than the effect tested) or
+the quantity could not be measured -- always with the reason.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from .fits import PAPER, fit_linear
+from .phases import CHANNELING
+
+REPRODUCED, DIFFERS, MARGINAL, UNRESOLVED = ("reproduced", "differs", "marginal",
+                                             "not resolved")
+
+
+def _verdict_sigma(z):
+    a = abs(z)
+    return REPRODUCED if a < 2 else (DIFFERS if a > 3 else MARGINAL)
+
+
+def _verdict_p(p):
+    return REPRODUCED if p > 0.01 else (DIFFERS if p < 0.001 else MARGINAL)
+
+
+def _claim(name, paper, ours, err, z, verdict, why):
+    return {"claim": name, "paper": paper, "ours": ours, "error": err, "sigma": z,
+            "verdict": verdict, "reason": why}
+
+
+def compare_value(name, entry, paper=None):
+    """Claim ``value = paper +- error`` against a fit entry of ``fits.json``.
+
+    Parameters
+    ----------
+    name : str
+    entry : dict
+        ``{"value", "error", "reason"}``.
+    paper : dict, optional
+        ``{"value", "error"}`` (default: :data:`~ase_fluidbed.analysis.fits.PAPER` of
+        ``name``).
+
+    Returns
+    -------
+    dict
+        ``claim, paper, ours, error, sigma, verdict, reason``.
+    """
+    p = PAPER[name] if paper is None else paper
+    v, e = entry.get("value"), entry.get("error")
+    if v is None or e is None:
+        return _claim(name, p["value"], v, e, None, UNRESOLVED,
+                      entry.get("reason") or "no error")
+    comb = math.hypot(e, p.get("error") or 0.0)
+    z = (v - p["value"]) / comb if comb > 0 else float("inf")
+    if e > abs(p["value"]):
+        return _claim(name, p["value"], v, e, z, UNRESOLVED,
+                      f"our error {e:.3g} exceeds the paper's value")
+    return _claim(name, p["value"], v, e, z, _verdict_sigma(z),
+                  f"{z:+.2f} combined sigma")
+
+
+def uc_independent_of_stokes(by_stokes):
+    """Claim 'u_c is independent of St' from the eq. (6) fit at every St.
+
+    Parameters
+    ----------
+    by_stokes : list of dict
+        ``fits["u_c"]["by_stokes"]``: ``stokes, u_c, u_c_err``.
+    """
+    rows = [(b["stokes"], b["u_c"], b["u_c_err"]) for b in by_stokes or []
+            if b.get("u_c") is not None and b.get("u_c_err")]
+    if len(rows) < 2:
+        return _claim("u_c independent of St", "independent", None, None, None,
+                      UNRESOLVED, f"u_c with an error at {len(rows)} St value(s)")
+    st, u, e = (np.array(c, float) for c in zip(*rows))
+    w = 1 / e ** 2
+    mean = float(np.sum(w * u) / np.sum(w))
+    chi2 = float(np.sum(w * (u - mean) ** 2))
+    p = float(stats.chi2.sf(chi2, len(u) - 1))
+    slope = fit_linear(np.log(st), u, e, name="u_c_lnSt")
+    extra = ""
+    if slope.params:
+        extra = (f"; slope du_c/dln St = {slope.params['slope']:.3g} +- "
+                 f"{slope.errors.get('slope', float('nan')):.2g}")
+    return _claim("u_c independent of St", "independent", mean,
+                  float(1 / math.sqrt(np.sum(w))), None, _verdict_p(p),
+                  f"chi^2 = {chi2:.3g} for {len(u) - 1} dof (p = {p:.3g}) about the mean, "
+                  f"{len(u)} St values{extra}")
+
+
+def energy_linear_above_uc(fit_result):
+    """Claim 'E-bar is linear in u_inf above u_c' from the eq. (6) FitResult."""
+    r = fit_result
+    if r is None or not r.params or r.dof < 1 or not np.isfinite(r.chi2):
+        return _claim("E-bar linear in u_inf above u_c", "linear", None, None, None,
+                      UNRESOLVED, getattr(r, "reason", None) or "no eq. (6) fit")
+    p = float(stats.chi2.sf(r.chi2, r.dof))
+    return _claim("E-bar linear in u_inf above u_c", "linear", float(r.chi2 / r.dof), None,
+                  None, _verdict_p(p),
+                  f"chi^2/dof = {r.chi2 / r.dof:.3g} ({r.dof} dof, p = {p:.3g}) over "
+                  f"{r.n_points} fluidized points at St = {r.condition.get('stokes')}")
+
+
+def energy_peak_near_transition(stokes, E_mean, E_err, st_transition, st_err):
+    """Claim 'E-bar(St) peaks near the channel-bubble transition' on one u_inf line.
+
+    The peak is the St of the largest E-bar; it agrees when it is one of the two grid
+    values next to the transition St (within its error) or the transition lies in the
+    peak's neighbouring grid interval.
+    """
+    st = np.asarray(stokes, float)
+    e = np.asarray(E_mean, float)
+    ok = np.isfinite(st) & np.isfinite(e)
+    if ok.sum() < 3 or st_transition is None:
+        return _claim("E-bar(St) peaks near the transition", "peak at transition", None,
+                      None, None, UNRESOLVED,
+                      "no transition located" if st_transition is None else
+                      f"{int(ok.sum())} points")
+    order = np.argsort(st[ok])
+    st, e = st[ok][order], e[ok][order]
+    err = np.asarray(E_err, float)[ok][order]
+    k = int(np.argmax(e))
+    lo, hi = st[max(k - 1, 0)], st[min(k + 1, len(st) - 1)]
+    s_lo = st_transition - (st_err or 0.0)
+    s_hi = st_transition + (st_err or 0.0)
+    edge = k in (0, len(st) - 1)
+    # is the maximum resolved from its neighbours?
+    nb = [i for i in (k - 1, k + 1) if 0 <= i < len(st)]
+    z = min((e[k] - e[i]) / math.hypot(err[k], err[i]) for i in nb)
+    why = (f"largest E-bar {e[k]:.3g} at St = {st[k]:g} (next-highest neighbour "
+           f"{z:.1f} sigma below); transition at St = {st_transition:.3g} +- "
+           f"{st_err or 0:.2g}")
+    if edge:
+        return _claim("E-bar(St) peaks near the transition", "peak at transition",
+                      float(st[k]), None, None, DIFFERS if z > 3 else UNRESOLVED,
+                      why + "; the maximum is at the end of the St range")
+    if z < 1:
+        return _claim("E-bar(St) peaks near the transition", "peak at transition",
+                      float(st[k]), None, None, UNRESOLVED, why + "; no resolved peak")
+    near = s_hi >= lo and s_lo <= hi
+    return _claim("E-bar(St) peaks near the transition", "peak at transition",
+                  float(st[k]), None, None, REPRODUCED if near else DIFFERS,
+                  why + ("; the transition lies between the peak's neighbours" if near
+                         else "; the transition lies outside the peak's neighbours"))
+
+
+def transition_near(entry, paper_st=5.0):
+    """Claim 'the transition is observed around St = 5' at u_inf = 0.3."""
+    v, e = entry.get("value"), entry.get("error")
+    if v is None or not e:
+        return _claim("transition near St = 5 (u = 0.3)", paper_st, v, e, None, UNRESOLVED,
+                      entry.get("reason") or "no error")
+    sig_ln = e / v
+    z = math.log(v / paper_st) / sig_ln
+    return _claim("transition near St = 5 (u = 0.3)", paper_st, v, e, z, _verdict_sigma(z),
+                  f"ln(St*/5) = {math.log(v / paper_st):+.2f} against sigma_ln = "
+                  f"{sig_ln:.2f} (the paper gives no error)")
+
+
+def height_flat_in_channeling(stokes, H_mean, H_err, phase):
+    """Claim 'H-bar is almost constant in the channeling phase' (Sec. IV, Fig. 14):
+    the slope of H-bar against ln St over the channeling points of one line."""
+    ph = np.asarray(phase, dtype=object)
+    m = (ph == CHANNELING) & np.isfinite(np.asarray(H_mean, float))
+    if m.sum() < 3:
+        return _claim("H-bar flat in the channeling phase", 0.0, None, None, None,
+                      UNRESOLVED, f"{int(m.sum())} channeling point(s) on the line")
+    r = fit_linear(np.log(np.asarray(stokes, float)[m]), np.asarray(H_mean, float)[m],
+                   np.asarray(H_err, float)[m], name="H_lnSt_channeling")
+    s, e = r.params.get("slope"), r.errors.get("slope")
+    if s is None or not e:
+        return _claim("H-bar flat in the channeling phase", 0.0, s, e, None, UNRESOLVED,
+                      r.reason or "no slope error")
+    z = s / e
+    return _claim("H-bar flat in the channeling phase", 0.0, s, e, z, _verdict_sigma(z),
+                  f"dH/dln St = {s:.3g} +- {e:.2g} a over {int(m.sum())} points "
+                  f"(bubbling: C_H = 3.09 a)")
+
+
+def ch_proportional_to_flow(vs_flow):
+    """Claim 'C_H is proportional to u_inf' (Fig. 15): the intercept of the linear fit
+    of C_H(u_inf) against zero."""
+    it = (vs_flow or {}).get("intercept")
+    if not it or it.get("value") is None or not it.get("error"):
+        return _claim("C_H proportional to u_inf", 0.0, None, None, None, UNRESOLVED,
+                      (vs_flow or {}).get("reason") or "no C_H(u_inf) fit")
+    z = it["value"] / it["error"]
+    return _claim("C_H proportional to u_inf", 0.0, it["value"], it["error"], z,
+                  _verdict_sigma(z),
+                  f"intercept {it['value']:.3g} +- {it['error']:.2g} a over u_inf = "
+                  + ", ".join(f"{u:g}" for u in vs_flow.get("flows", [])))

@@ -1,0 +1,81 @@
+"""The structure figures of a sweep report (phase features, bubbles, void maps,
+diffusion checks), drawn next to :func:`ase_fluidbed.plots.make_figures`."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+CAPTIONS = {
+    "phase_features": "Distributions the phase cuts are learned from (Otsu cuts, η = "
+                      "separability): log10(Ē/u∞²) over all points, log10 V_H and "
+                      "log10(bubble flux) over the fluidized points",
+    "bubble_distributions": "Tracked bubbles at u∞ = 0.3: area, rise velocity and height "
+                            "climbed, seeds pooled",
+    "void_maps_channeling": "Solid-fraction maps with the detected bubbles (red) and "
+                            "channels (blue), a point of the channeling side",
+    "void_maps_bubbling": "Solid-fraction maps with the detected bubbles (red) and "
+                          "channels (blue), a point of the bubbling side",
+    "diffusion_checks": "D_x (segment-averaged ω = 0 estimator) against the EinsteinMSD "
+                        "slope, their σ-distance, and D_x(T_s) against the segment length",
+}
+
+
+def structure_figures(results_dir, table, grid, *, fmt="png", dpi=110):
+    """Draw the structure figures into ``results_dir/figures``.
+
+    Parameters
+    ----------
+    results_dir : path
+        Sweep folder (``points/<id>/series.npz``, trajectories where present).
+    table : dict
+        Per-run summary table with the grid's phases.
+    grid : GridPhases
+
+    Returns
+    -------
+    dict of str -> dict
+        As :func:`ase_fluidbed.plots.make_figures`.
+    """
+    from .plots import find_point
+    from .plots_structure import (plot_bubble_distributions, plot_diffusion_checks,
+                                  plot_phase_features, plot_void_maps)
+
+    rd = Path(results_dir)
+    figdir = rd / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    out = {}
+
+    def save(name, make, note=""):
+        path = figdir / f"{name}.{fmt}"
+        try:
+            fig = make()
+        except Exception as exc:  # noqa: BLE001 - one figure must not stop the report
+            if path.exists():
+                out[name] = {"path": os.path.relpath(path, rd), "caption": CAPTIONS[name],
+                             "note": f"kept from an earlier report ({type(exc).__name__}: "
+                                     f"{exc})"}
+            else:
+                out[name] = {"path": None, "caption": CAPTIONS[name],
+                             "note": f"not drawn: {type(exc).__name__}: {exc}"}
+            return
+        fig.savefig(path, dpi=dpi)
+        out[name] = {"path": os.path.relpath(path, rd), "caption": CAPTIONS[name],
+                     "note": note}
+
+    save("phase_features", lambda: plot_phase_features(grid))
+    save("bubble_distributions", lambda: plot_bubble_distributions(rd / "points"))
+    for name, phase, (u, st) in (("void_maps_channeling", "channeling", (0.3, 1.0)),
+                                 ("void_maps_bubbling", "bubbling", (0.3, 10.0))):
+        hit = find_point(table, u, st, phase, rd) or find_point(table, u, st, None, rd)
+        if hit is None:
+            save(name, _missing)
+        else:
+            p, uu, ss = hit
+            save(name, lambda p=p, uu=uu, ss=ss: plot_void_maps(
+                p, title=f"u∞ = {uu:g}, St = {ss:g}"), f"run used: u∞ = {uu:g}, St = {ss:g}")
+    save("diffusion_checks", lambda: plot_diffusion_checks(table, rd / "points"))
+    return out
+
+
+def _missing():
+    raise FileNotFoundError("no trajectory of such a point in this folder")

@@ -1,0 +1,210 @@
+"""Sections of a sweep report beyond the fits table: the grid's phase classification with
+the distributions its cuts come from, the paper's claims with verdicts, and the
+sensitivity of the results to the numerics (lubrication range, fast vs paper preset).
+
+Pure functions from tables and dicts to markdown lines; :func:`ase_fluidbed.report.write_report`
+assembles them.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .analysis.classify import ETA_MIN, classify_grid
+from .analysis.phases import PHASES
+from .analysis.summary import aggregate_points
+from .analysis.verdicts import (ch_proportional_to_flow, compare_value,
+                                energy_linear_above_uc, energy_peak_near_transition,
+                                height_flat_in_channeling, transition_near,
+                                uc_independent_of_stokes)
+
+
+def _key(u, s):
+    return (float(f"{float(u):.10g}"), float(f"{float(s):.10g}"))
+
+
+def classify_table(table, *, band=1.0):
+    """Classify a per-run table by the grid-level cuts of its seed-aggregated points.
+
+    Returns
+    -------
+    table : dict
+        A copy with ``phase`` replaced by the grid's phase of the run's point and the
+        per-run criterion kept as ``phase_run``.
+    agg : dict
+        The seed-aggregated table (one row per point) with the same ``phase``.
+    grid : GridPhases
+        Of ``agg``.
+    """
+    if "phase_run" in table:          # a table the report stamped before
+        table = dict(table, phase=np.asarray(table["phase_run"], dtype=object))
+    agg = aggregate_points(table)
+    grid = classify_grid(agg, band=band)
+    agg = dict(agg, phase=grid.phase, phase_reason=grid.reason)
+    lookup = {_key(u, s): p for u, s, p in zip(agg["flow"], agg["stokes"], grid.phase)}
+    t = dict(table)
+    n = len(np.asarray(t["flow"]))
+    prev = t.get("phase_run", t.get("phase", [None] * n))   # a rerun keeps the per-run one
+    t["phase_run"] = np.asarray(prev, dtype=object)
+    ok = np.asarray(t.get("status", ["ok"] * n), dtype=object) == "ok"
+    t["phase"] = np.array([lookup.get(_key(u, s)) if k else None
+                           for u, s, k in zip(t["flow"], t["stokes"], ok)], dtype=object)
+    return t, agg, grid
+
+
+def phases_record(agg, grid):
+    """``phases.json`` content: the cuts and every point's features and phase."""
+    cuts = {k: {"threshold": c.threshold, "eta": c.eta, "n_values": int(len(c.values)),
+                "splits": bool(np.isfinite(c.eta) and c.eta >= ETA_MIN)}
+            for k, c in grid.cuts.items()}
+    pts = []
+    for i in range(len(grid.phase)):
+        pts.append({"flow": float(agg["flow"][i]), "stokes": float(agg["stokes"][i]),
+                    "n_seeds": int(agg.get("n_seeds", np.ones(len(grid.phase)))[i]),
+                    "phase": grid.phase[i], "reason": grid.reason[i],
+                    **{k: float(v[i]) for k, v in grid.features.items()}})
+    return {"method": "Otsu cuts on the grid's distributions (analysis.classify)",
+            "eta_min": ETA_MIN, "cuts": cuts, "points": pts}
+
+
+def phase_section(agg, grid):
+    """Markdown: the cuts, the counts per phase and the phase diagram as a table."""
+    c = grid.cuts
+    L = ["## Phases from structure\n",
+         "Each point's seeds are averaged, then every threshold is learned from the grid "
+         "itself (`analysis.classify`: Otsu's cut of the histogram, separability η = "
+         "between-class / total variance; a cut is used only when η ≥ "
+         f"{ETA_MIN:g}, i.e. the values really fall into two groups — one Gaussian group "
+         "gives 0.64). The histograms are in `figures/phase_features.png`.\n",
+         "| feature | points | cut | η | used |", "|---|---|---|---|---|"]
+    names = {"log_e": "log10(Ē/u∞²), all points",
+             "log_vh": "log10 V_H, fluidized points",
+             "log_flux": "log10(bubble rate × climb), fluidized points"}
+    for k in ("log_e", "log_vh", "log_flux"):
+        ok = np.isfinite(c[k].eta) and c[k].eta >= ETA_MIN
+        L.append(f"| {names[k]} | {len(c[k].values)} | {c[k].threshold:.3g} | "
+                 f"{c[k].eta:.3f} | {'yes' if ok else 'no (one group)'} |")
+    if np.isfinite(c["log_vh"].threshold):
+        L.append(f"\nThe V_H cut is {10 ** c['log_vh'].threshold:.3g} a² "
+                 f"(log10 = {c['log_vh'].threshold:.2f}).")
+    counts = {p: int(np.sum(grid.phase == p)) for p in (*PHASES, "unknown")}
+    L.append("\nPoints per phase: " + ", ".join(f"{p} {n}" for p, n in counts.items() if n)
+             + ".\n")
+    flows = sorted({float(u) for u in agg["flow"]})
+    sts = sorted({float(s) for s in agg["stokes"]})
+    sym = {"fixed": "F", "channeling": "C", "transition": "T", "bubbling": "B",
+           "fluidized": "f", "unknown": "?"}
+    look = {_key(u, s): p for u, s, p in zip(agg["flow"], agg["stokes"], grid.phase)}
+    L.append("Phase diagram (F fixed, C channeling, T transition, B bubbling, "
+             "f fluidized unresolved, · not run), rows u∞, columns St:\n")
+    L.append("| u∞ \\ St | " + " | ".join(f"{s:g}" for s in sts) + " |")
+    L.append("|---|" + "---|" * len(sts))
+    for u in reversed(flows):
+        L.append(f"| {u:g} | " + " | ".join(sym.get(look.get(_key(u, s)), "·")
+                                             for s in sts) + " |")
+    L.append("")
+    return L
+
+
+def _line(agg, flow):
+    m = np.isclose(np.asarray(agg["flow"], float), flow)
+    o = np.argsort(np.asarray(agg["stokes"], float)[m])
+    return {k: np.asarray(v)[m][o] for k, v in agg.items()}
+
+
+def claims(fits, results, agg, *, flow_ref=0.3):
+    """Every claim of the paper with our value, sigma-distance and verdict
+    (:mod:`ase_fluidbed.analysis.verdicts`)."""
+    out = [uc_independent_of_stokes((fits.get("u_c") or {}).get("by_stokes")),
+           energy_linear_above_uc(results.get("energy_flow"))]
+    st_t = fits.get("st_transition") or {}
+    for u in (0.2, 0.3, 0.4):
+        line = _line(agg, u)
+        if not len(line.get("stokes", [])):
+            continue
+        tr = st_t if math.isclose(u, flow_ref) else _line_transition(line)
+        c = energy_peak_near_transition(line["stokes"], line["E_mean"], line["E_err"],
+                                        tr.get("value"), tr.get("error"))
+        c["claim"] += f" (u∞ = {u:g})"
+        out.append(c)
+    out.append(transition_near(st_t))
+    out.append(compare_value("epsilon", fits.get("epsilon") or {}))
+    out.append(compare_value("epsilon_prime", fits.get("epsilon_prime") or {}))
+    line = _line(agg, flow_ref)
+    if len(line.get("stokes", [])):
+        out.append(height_flat_in_channeling(line["stokes"], line["H_mean"], line["H_err"],
+                                             line["phase"]))
+    out.append(compare_value("C_H", fits.get("C_H") or {}))
+    out.append(compare_value("D_H", fits.get("D_H") or {}))
+    out.append(ch_proportional_to_flow((fits.get("C_H") or {}).get("vs_flow")))
+    return out
+
+
+def _line_transition(line):
+    from .analysis.fits import transition_stokes
+
+    r = transition_stokes(line["stokes"], line["V_H"], line.get("V_H_err"), line["phase"])
+    return r.entry("st_transition")
+
+
+def _num(v, e=None):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    if isinstance(v, str):
+        return v
+    s = f"{v:.4g}"
+    return s + (f" ± {e:.2g}" if e is not None and math.isfinite(e) else "")
+
+
+def claims_section(rows):
+    """Markdown table of :func:`claims`."""
+    L = ["## The paper's claims: verdicts\n",
+         "Reproduced: within 2 combined σ (or χ² p > 0.01); differs: beyond 3 σ "
+         "(p < 0.001); marginal: between; not resolved: our error is too large to tell, or "
+         "the quantity could not be measured (reason given).\n",
+         "| claim | paper | this work | σ | verdict | why |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        z = "—" if r["sigma"] is None else f"{r['sigma']:+.2f}"
+        L.append(f"| {r['claim']} | {_num(r['paper'])} | {_num(r['ours'], r['error'])} | "
+                 f"{z} | **{r['verdict']}** | {r['reason']} |")
+    L.append("")
+    return L
+
+
+def numerics_section(bench_json):
+    """Markdown: lubrication-range sensitivity and fast-vs-paper at the grid's corners,
+    from ``benchmarks/results/bench_throughput.json`` (``lubrication``, ``corners``)."""
+    p = Path(bench_json)
+    if not p.exists():
+        return [f"## Sensitivity to the numerics\n", f"`{p}` not found.\n"]
+    d = json.loads(p.read_text())
+    L = ["## Sensitivity to the numerics\n",
+         f"From `{p.name}` (`benchmarks/bench_throughput.py`, runs of "
+         "`benchmarks/accuracy_runs.py`: seeds × 1000 a/U0 after a 400 a/U0 transient, each "
+         "value the mean over seeds with the larger of the blocking and seed-scatter "
+         "errors).\n"]
+    for title, block in (("Lubrication range against the fast preset's 4 a, "
+                          "u∞ = 0.3, St = 10", d.get("lubrication") or {}),
+                         ("Fast preset against the paper preset at the grid's corners",
+                          d.get("corners") or {})):
+        if not block:
+            L.append(f"{title}: not run.\n")
+            continue
+        L.append(f"**{title}**\n")
+        L.append("| setting | u∞ | St | observable | value | base | relative | z |")
+        L.append("|---|---|---|---|---|---|---|---|")
+        for name, res in block.items():
+            for r in res.get("rows", []):
+                L.append(f"| {name} | {r['flow']:g} | {r['stokes']:g} | {r['observable']} | "
+                         f"{_num(r['value']['value'], r['value']['error'])} | "
+                         f"{_num(r['base']['value'], r['base']['error'])} | "
+                         f"{100 * r['relative']:+.1f} % | {r['z']:+.2f} |")
+            if res.get("chi2") is not None:
+                L.append(f"| {name}: χ² = {res['chi2']:.3g} for {res['n']} differences "
+                         f"(p = {res['p_value']:.3g}), largest |z| {res['max_abs_z']:.2f} "
+                         "| | | | | | | |")
+        L.append("")
+    return L

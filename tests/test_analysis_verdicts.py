@@ -1,0 +1,68 @@
+"""Verdicts on the paper's claims (analysis.verdicts) for inputs with a known answer."""
+import numpy as np
+import pytest
+
+from ase_fluidbed.analysis import verdicts as V
+from ase_fluidbed.analysis.fits import fit_energy_flow
+
+
+def test_compare_value_sigma_and_verdicts():
+    # epsilon: paper 0.113 +- 0.017
+    ok = V.compare_value("epsilon", {"value": 0.12, "error": 0.02})
+    assert ok["sigma"] == pytest.approx((0.12 - 0.113) / np.hypot(0.02, 0.017))
+    assert ok["verdict"] == "reproduced"
+    far = V.compare_value("epsilon", {"value": 0.25, "error": 0.02})
+    assert far["verdict"] == "differs" and far["sigma"] > 3
+    mid = V.compare_value("epsilon", {"value": 0.113 + 2.5 * np.hypot(0.02, 0.017),
+                                      "error": 0.02})
+    assert mid["verdict"] == "marginal"
+    # an error larger than the value itself cannot test it, whatever the sigma
+    wide = V.compare_value("epsilon", {"value": -0.012, "error": 0.13})
+    assert wide["verdict"] == "not resolved" and "exceeds" in wide["reason"]
+    none = V.compare_value("C_H", {"value": None, "error": None, "reason": "no points"})
+    assert none["verdict"] == "not resolved" and none["reason"] == "no points"
+
+
+def test_uc_independence_chi2():
+    same = [{"stokes": s, "u_c": 0.1 + d, "u_c_err": 0.01}
+            for s, d in zip((0.1, 1, 10, 100), (0.004, -0.006, 0.002, 0.0))]
+    r = V.uc_independent_of_stokes(same)
+    assert r["verdict"] == "reproduced" and r["ours"] == pytest.approx(0.1, abs=0.005)
+    rising = [{"stokes": s, "u_c": u, "u_c_err": 0.005}
+              for s, u in zip((0.1, 1, 10, 100), (0.05, 0.1, 0.15, 0.2))]
+    assert V.uc_independent_of_stokes(rising)["verdict"] == "differs"
+    assert V.uc_independent_of_stokes(same[:1])["verdict"] == "not resolved"
+
+
+def test_energy_linearity_from_the_fit():
+    u = np.array([0.15, 0.2, 0.3, 0.4, 0.6])
+    lin = fit_energy_flow(u, 0.8 * (u - 0.09), 0.002 * np.ones(5), method="fluidized",
+                          condition={"stokes": 10})
+    assert V.energy_linear_above_uc(lin)["verdict"] == "reproduced"
+    bent = fit_energy_flow(u, 0.8 * (u - 0.09) - 1.5 * (u - 0.3) ** 2, 0.002 * np.ones(5),
+                           method="fluidized", condition={"stokes": 10})
+    assert V.energy_linear_above_uc(bent)["verdict"] == "differs"
+
+
+def test_energy_peak_against_transition():
+    st = np.array([0.1, 0.5, 1, 2, 5, 10, 20, 50, 100])
+    e = np.array([0.1, 0.12, 0.15, 0.2, 0.3, 0.22, 0.18, 0.15, 0.12])
+    err = 0.005 * np.ones(9)
+    assert V.energy_peak_near_transition(st, e, err, 5.5, 1.0)["verdict"] == "reproduced"
+    assert V.energy_peak_near_transition(st, e, err, 40.0, 5.0)["verdict"] == "differs"
+    flat = 0.2 + 0.001 * np.sin(st)
+    assert V.energy_peak_near_transition(st, flat, err, 5.0, 1.0)["verdict"] == \
+        "not resolved"
+
+
+def test_transition_and_height_and_ch_claims():
+    t = V.transition_near({"value": 5.0 * np.exp(0.1), "error": 5.0 * np.exp(0.1) * 0.3})
+    assert t["sigma"] == pytest.approx(0.1 / 0.3) and t["verdict"] == "reproduced"
+    st = np.array([0.1, 0.5, 1, 2, 5, 10])
+    ph = np.array(["channeling"] * 4 + ["bubbling"] * 2, object)
+    flat = V.height_flat_in_channeling(st, [21.0, 21.1, 20.9, 21.0, 24, 26], [0.1] * 6, ph)
+    assert flat["verdict"] == "reproduced" and flat["ours"] == pytest.approx(0, abs=0.1)
+    grow = V.height_flat_in_channeling(st, 21 + 3 * np.log(st), [0.1] * 6, ph)
+    assert grow["verdict"] == "differs"
+    c = V.ch_proportional_to_flow({"intercept": {"value": 0.5, "error": 0.1}, "flows": [0.2]})
+    assert c["verdict"] == "differs"
