@@ -227,7 +227,11 @@ def _cmd_analyse(args):
 def _cmd_report(args):
     from .report import write_report
 
-    print(write_report(args.results, figures=not args.no_figures))
+    numerics = args.numerics
+    if numerics is None:
+        default = Path("benchmarks") / "results" / "bench_throughput.json"
+        numerics = default if default.exists() else None
+    print(write_report(args.results, figures=not args.no_figures, numerics=numerics))
     return 0
 
 
@@ -528,11 +532,16 @@ def build_parser():
     a.add_argument("--no-msd", action="store_true", help="skip the EinsteinMSD cross-check")
     a.add_argument("--out", default=None, help="summary JSON (default: next to the trajectory)")
     a.set_defaults(func=_cmd_analyse)
-    rp = sub.add_parser("report", help="fits, the paper's figures and report.md of a sweep",
+    rp = sub.add_parser("report", help="phases, fits, verdicts, figures and report.md of a "
+                                       "sweep",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     rp.add_argument("results", nargs="?", default="results/paper_quick",
                     help="sweep folder with summary.csv")
     rp.add_argument("--no-figures", action="store_true", help="fits and table only")
+    rp.add_argument("--numerics", default=None,
+                    help="bench_throughput.json to quote (lubrication range, fast vs paper "
+                         "at the corners); default benchmarks/results/bench_throughput.json "
+                         "when it exists")
     rp.set_defaults(func=_cmd_report)
     vw = sub.add_parser("view", help="open a run in ase gui, looking at the bed's x-z plane",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)

@@ -25,6 +25,8 @@ import numpy as np
 
 from .analysis.fits import FIT_KEYS, PAPER, fit_all
 from .analysis.summary import read_table
+from .io.records import atomic_write_text
+from .io.records import jsonable as _jsonable
 
 LABELS = {
     "u_c": ("u_c (eq. 6)", "U0"),
@@ -90,22 +92,8 @@ def _unique(t, col):
     return vals
 
 
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
-
-
 def write_fits(results_dir, fits):
     """Write ``fits.json`` atomically; returns its path."""
-    from .analysis.summary import atomic_write_text
-
     path = Path(results_dir) / "fits.json"
     atomic_write_text(path, json.dumps(_jsonable(fits), indent=1) + "\n")
     return path
@@ -149,8 +137,6 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     t = read_table(rd / "summary.csv") if table is None else table
     t, agg, grid = classify_table(t)
     _restamp_phases(rd / "summary.csv", t)
-    from .analysis.summary import atomic_write_text
-
     atomic_write_text(rd / "phases.json",
                       json.dumps(_jsonable(phases_record(agg, grid)), indent=1) + "\n")
     fits, results = fit_all(t, stokes_ref=stokes_ref, flow_ref=flow_ref,
@@ -234,8 +220,6 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
                 L.append(f"- {f['caption']}: {f['note']}\n")
     L += _points(t)
     path = rd / "report.md"
-    from .analysis.summary import atomic_write_text
-
     atomic_write_text(path, "\n".join(L) + "\n")
     return path
 
@@ -244,8 +228,6 @@ def _restamp_phases(path, table):
     """Write the grid's ``phase`` (and the per-run ``phase_run``) into ``summary.csv``."""
     import csv
     import io
-
-    from .analysis.summary import atomic_write_text
 
     path = Path(path)
     if not path.exists():

@@ -51,7 +51,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis.summary import atomic_write_text, write_table
+from .analysis.summary import write_table
+from .io.records import jsonable as _jsonify
+from .io.records import write_json_atomic  # noqa: F401 - part of this module's API
 from .presets import DEFAULT_PRESET
 
 DEFAULT_OUT = os.path.join("results", "paper_quick")
@@ -117,29 +119,6 @@ SWEEP_PRESET = DEFAULT_PRESET
 def point_id(flow, stokes, seed):
     """Folder name of a point, e.g. ``u0.3_St10_seed0``."""
     return f"u{float(flow):g}_St{float(stokes):g}_seed{int(seed)}"
-
-
-def _jsonify(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonify(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonify(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonify(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonify(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    if obj is None or isinstance(obj, (str, int, float, bool)):
-        return obj
-    return repr(obj)
-
-
-def write_json_atomic(path, obj):
-    """``json.dump`` to a temporary file next to ``path``, then ``os.replace``."""
-    atomic_write_text(path, json.dumps(_jsonify(obj), indent=1, sort_keys=False) + "\n")
 
 
 def _same_settings(a, b):

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..io.records import jsonable as _jsonable
 from .phases import BUBBLING, CHANNELING, FIXED, FLUIDIZED
 
 # Values the paper states (for the report).  u_c and A_E are not given numerically.
@@ -111,17 +112,6 @@ class FitResult:
 
 def _f(v):
     return None if v is None or not np.isfinite(v) else float(v)
-
-
-def _jsonable(d):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, (np.floating, np.integer)):
-            v = v.item()
-        elif isinstance(v, np.ndarray):
-            v = v.tolist()
-        out[k] = v
-    return out
 
 
 # ------------------------------------------------------------------- machinery

@@ -20,6 +20,8 @@ import warnings
 
 import numpy as np
 
+from ..io import records
+from ..io.records import atomic_write_text, read_table  # noqa: F401 - re-exported
 from .phases import DEFAULTS as PHASE_DEFAULTS
 from .phases import classify_phase
 from .statistics import non_gaussian_parameter
@@ -312,143 +314,21 @@ def _write_series(path, t, E, H, seg, vstats, scan=None):
     os.replace(tmp, path)
 
 
-# ------------------------------------------------------------------- the table
-def _flatten(row, prefix=""):
-    flat = {}
-    for k, v in row.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            flat.update(_flatten(v, key + "."))
-        elif isinstance(v, (list, tuple)):
-            flat[key] = json.dumps(v)
-        else:
-            flat[key] = v
-    return flat
-
-
 def table_columns(rows):
-    """Column order: :data:`SUMMARY_COLUMNS`, then other keys, then ``settings.*``."""
-    keys = []
-    for r in rows:
-        for k in _flatten(r):
-            if k not in keys:
-                keys.append(k)
-    core = [c for c in SUMMARY_COLUMNS]
-    extra = sorted(k for k in keys if k not in core and not k.startswith("settings."))
-    sett = sorted(k for k in keys if k.startswith("settings."))
-    return core + extra + sett
-
-
-def _cell(v):
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return "" if not math.isfinite(v) else repr(v)
-    if isinstance(v, (np.floating,)):
-        return _cell(float(v))
-    if isinstance(v, (np.integer,)):
-        return str(int(v))
-    return str(v)
+    """Column order of a summary table: :data:`SUMMARY_COLUMNS`, the other keys, then
+    ``settings.*`` (:func:`ase_fluidbed.io.records.table_columns`)."""
+    return records.table_columns(rows, SUMMARY_COLUMNS)
 
 
 def write_table(rows, path):
-    """Write summary rows to CSV atomically (tmp file + ``os.replace``).
-
-    Parameters
-    ----------
-    rows : sequence of dict
-        Summaries (nested dicts flattened to ``a.b`` columns, lists as JSON).
-    path : str or os.PathLike
-    """
-    rows = list(rows)
-    cols = table_columns(rows)
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(cols)
-    for r in rows:
-        flat = _flatten(r)
-        w.writerow([_cell(flat.get(c)) for c in cols])
-    atomic_write_text(path, buf.getvalue())
-
-
-def atomic_write_text(path, text):
-    """Write ``text`` to ``path`` via a temporary file in the same folder + ``os.replace``."""
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    tmp = os.path.join(d, f".{os.path.basename(path)}.tmp-{os.getpid()}-{id(text):x}")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def _convert(values):
-    out = []
-    numeric = True
-    for v in values:
-        if v == "":
-            out.append(np.nan)
-            continue
-        try:
-            out.append(float(v))
-        except ValueError:
-            numeric = False
-            break
-    if numeric:
-        return np.array(out, float)
-    return np.array([None if v == "" else v for v in values], dtype=object)
-
-
-def read_table(path):
-    """Read ``summary.csv`` into columns.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        A CSV written by :func:`write_table`, or a results folder holding
-        ``summary.csv``.
-
-    Returns
-    -------
-    dict of str -> ndarray
-        Numeric columns as float arrays (empty cells NaN), others as object arrays
-        (empty cells None).
-    """
-    path = os.fspath(path)
-    if os.path.isdir(path):
-        path = os.path.join(path, "summary.csv")
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = list(csv.reader(f))
-    if not rows:
-        return {}
-    head, body = rows[0], rows[1:]
-    cols = {h: [r[i] if i < len(r) else "" for r in body] for i, h in enumerate(head)}
-    t = {h: _convert(v) for h, v in cols.items()}
-    for h in ("phase", "status", "window_method", "components", "error", "package_version"):
-        if h in t and t[h].dtype != object:
-            t[h] = np.array([None if not np.isfinite(x) else str(x) for x in t[h]], object)
-    return t
+    """Summary rows to CSV, atomically, :data:`SUMMARY_COLUMNS` first
+    (:func:`ase_fluidbed.io.records.write_table`)."""
+    records.write_table(rows, path, SUMMARY_COLUMNS)
 
 
 def rows_to_table(rows):
-    """List of summary dicts -> columns (same conversion as :func:`read_table`)."""
-    buf = io.StringIO()
-    cols = table_columns(rows)
-    w = csv.writer(buf)
-    w.writerow(cols)
-    for r in rows:
-        flat = _flatten(r)
-        w.writerow([_cell(flat.get(c)) for c in cols])
-    buf.seek(0)
-    data = list(csv.reader(buf))
-    head, body = data[0], data[1:]
-    t = {h: _convert([r[i] for r in body]) for i, h in enumerate(head)}
-    for h in ("phase", "status", "window_method", "components", "error", "package_version"):
-        if h in t and t[h].dtype != object:
-            t[h] = np.array([None if not np.isfinite(x) else str(x) for x in t[h]], object)
-    return t
+    """Summary dicts -> columns as :func:`read_table` would give them."""
+    return records.rows_to_table(rows, SUMMARY_COLUMNS)
 
 
 def aggregate_points(table):
