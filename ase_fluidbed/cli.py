@@ -185,8 +185,6 @@ def _cmd_sweep(args):
     if args.scene != "paper_bed":
         knobs["scene"] = args.scene
     simulate = None
-    if args.synthetic:
-        from .sweep import synthetic_simulate_point as simulate
     if args.out is None:
         args.out = "results/paper_quick" if args.grid == "quick" else "results/paper_full"
     print(f"{len(points)} points x {run['total_time']:g} a/U0 -> {args.out} (preset "
@@ -517,8 +515,6 @@ def build_parser():
     w.add_argument("--report", action="store_true", help="then write fits, figures, report")
     w.add_argument("--out", default=None,
                    help="sweep folder (default results/paper_quick or results/paper_full)")
-    w.add_argument("--synthetic", action="store_true",
-                   help="the synthetic stand-in simulation (a pipeline test, not physics)")
     w.set_defaults(func=_cmd_sweep)
     a = sub.add_parser("analyse", aliases=["analyze"],
                        help="observables with errors of one trajectory (paper Sec. III)",

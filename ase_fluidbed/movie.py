@@ -17,7 +17,7 @@ import numpy as np
 
 
 def _frames(trajectory, every):
-    from .analysis.timeseries import as_trajectory
+    from .analysis.trajectory import as_trajectory
 
     tr = as_trajectory(trajectory)
     sel = np.arange(0, len(tr.times), max(1, int(every)))

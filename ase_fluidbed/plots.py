@@ -184,7 +184,7 @@ def plot_phase_diagram(table, fits=None):
 
 # ---------------------------------------------------------------- snapshots
 def _traj(source, frames=None):
-    from .analysis.timeseries import Trajectory, as_trajectory, load_trajectory
+    from .analysis.trajectory import Trajectory, as_trajectory, load_trajectory
 
     if isinstance(source, (str, os.PathLike)):
         return load_trajectory(source, frames=frames)
@@ -198,7 +198,7 @@ def _traj(source, frames=None):
 
 
 def _times_in(path_or_traj):
-    from .analysis.timeseries import as_trajectory
+    from .analysis.trajectory import as_trajectory
 
     if isinstance(path_or_traj, (str, os.PathLike)):
         import h5py
@@ -312,7 +312,7 @@ def plot_energy_time(source, window=None, *, title=None):
     window : Window, optional
         Default: :func:`~ase_fluidbed.analysis.timeseries.regular_window`.
     """
-    from .analysis.timeseries import energy_series, regular_window, smooth_series
+    from .analysis.windows import energy_series, regular_window, smooth_series
 
     if isinstance(source, tuple) and len(source) == 2:
         t, E = (np.asarray(a, float) for a in source)
@@ -505,7 +505,7 @@ def plot_velocity_distribution(source, window=None, *, bins=60, title=None):
     """``P(U_x)`` over ``Delta T`` (Sec. III B), log scale, with the Gaussian of the
     same mean and ``C2`` and the value of ``C4/C2^2``."""
     from .analysis.statistics import non_gaussian_parameter, velocity_distribution
-    from .analysis.timeseries import energy_series, regular_window
+    from .analysis.windows import energy_series, regular_window
 
     tr = _traj(source)
     w = window or regular_window(tr.times, energy_series(tr.velocities, tr.mobile))

@@ -103,7 +103,7 @@ def plot_void_maps(source, *, times=None, n=4, interval=10.0, title=None):
         Frames to draw [a/U0] (default: ``n`` frames ``interval`` apart in the middle
         of the run).
     """
-    from .analysis.timeseries import as_trajectory
+    from .analysis.trajectory import as_trajectory
     from .analysis.voids import (bed_solid_fraction, bubbles_and_channels, find_voids,
                                  solid_fraction, void_labels)
 

@@ -179,7 +179,7 @@ def numerics_section(bench_json):
     from ``benchmarks/results/bench_throughput.json`` (``lubrication``, ``corners``)."""
     p = Path(bench_json)
     if not p.exists():
-        return [f"## Sensitivity to the numerics\n", f"`{p}` not found.\n"]
+        return ["## Sensitivity to the numerics\n", f"`{p}` not found.\n"]
     d = json.loads(p.read_text())
     L = ["## Sensitivity to the numerics\n",
          f"From `{p.name}` (`benchmarks/bench_throughput.py`, runs of "

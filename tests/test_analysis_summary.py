@@ -52,7 +52,7 @@ def test_summarize_arrays_columns_and_values():
 
 
 def test_summarize_h5md_file(tmp_path):
-    from ase_fluidbed.sweep import synthetic_simulate_point
+    from synthetic_bed import synthetic_simulate_point
 
     r = synthetic_simulate_point(0.3, 1.0, seed=0, total_time=60.0, sample_interval=0.5,
                                  out_dir=tmp_path, n_mobile=24)
@@ -100,7 +100,7 @@ def test_summary_components_voids_and_series(tmp_path):
         s["D_x"] / s["D_msd"])
     assert s["void_bubble_rate"] is None          # arrays without a box: no void analysis
 
-    from ase_fluidbed.sweep import synthetic_simulate_point
+    from synthetic_bed import synthetic_simulate_point
 
     r = synthetic_simulate_point(0.3, 10.0, seed=0, total_time=120.0, sample_interval=0.5,
                                  out_dir=tmp_path, n_mobile=48)

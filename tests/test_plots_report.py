@@ -8,7 +8,8 @@ from ase_fluidbed import plots, report_figures
 from ase_fluidbed.analysis.fits import FIT_KEYS
 from ase_fluidbed.analysis.summary import read_table
 from ase_fluidbed.report import write_report
-from ase_fluidbed.sweep import run_sweep, synthetic_simulate_point
+from ase_fluidbed.sweep import run_sweep
+from synthetic_bed import synthetic_simulate_point
 
 
 @pytest.fixture(scope="module")

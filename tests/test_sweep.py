@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ase_fluidbed.analysis.summary import read_table
-from ase_fluidbed.sweep import (load_valid_summary, point_id, run_point, run_sweep,
-                                synthetic_simulate_point)
+from ase_fluidbed.sweep import load_valid_summary, point_id, run_point, run_sweep
+from synthetic_bed import synthetic_simulate_point
 
 FAST = {"msd": False}
 SETTINGS = dict(total_time=40.0, dt=0.05, sample_interval=0.5)
@@ -111,7 +111,7 @@ def test_run_point_writes_atomically_and_skips(tmp_path):
 def test_committed_summaries_without_trajectories_are_skipped(tmp_path):
     # a fresh clone holds summaries but no trajectories: a rerun with the same settings
     # must skip those points, and one with other settings must recompute them
-    from ase_fluidbed.sweep import run_sweep, synthetic_simulate_point
+    from ase_fluidbed.sweep import run_sweep
 
     kw = dict(out_dir=tmp_path, simulate=synthetic_simulate_point, total_time=40.0,
               sample_interval=0.5, scheduler="sync", progress=False)

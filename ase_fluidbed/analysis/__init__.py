@@ -19,12 +19,17 @@ from .phases import classify_phase, classify_table  # noqa: E402
 from .statistics import (block_average, cumulants, non_gaussian_parameter,  # noqa: E402
                          velocity_distribution)
 from .summary import aggregate_points, read_table, summarize_run, write_table  # noqa: E402
-from .timeseries import (Trajectory, effective_viscosity, energy_series,  # noqa: E402
-                         height_series, height_variance, load_trajectory, msd_diffusion,
-                         regular_window, window_average, zero_frequency_diffusion)
+from .classify import classify_grid, otsu_threshold  # noqa: E402
+from .diffusion import (effective_viscosity, msd_diffusion,  # noqa: E402
+                        zero_frequency_diffusion)
+from .trajectory import Trajectory, as_trajectory, load_trajectory  # noqa: E402
+from .transport import diffusion_by_component, segment_diffusion  # noqa: E402
+from .windows import (energy_series, height_series, height_variance,  # noqa: E402
+                      regular_window, window_average)
 
 __all__ += [
-    "Trajectory", "load_trajectory", "energy_series", "height_series", "regular_window",
+    "Trajectory", "load_trajectory", "as_trajectory", "classify_grid", "otsu_threshold",
+    "diffusion_by_component", "segment_diffusion", "energy_series", "height_series", "regular_window",
     "window_average", "height_variance", "zero_frequency_diffusion", "effective_viscosity",
     "msd_diffusion", "block_average", "cumulants", "non_gaussian_parameter",
     "velocity_distribution", "classify_phase", "classify_table", "fit_energy_flow",

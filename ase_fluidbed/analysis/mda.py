@@ -102,7 +102,7 @@ class BedObservables(AnalysisBase):
             self.results.kinetic_energy[i] = kinetic_energy(self.mobile.velocities)
 
     def _conclude(self):
-        from .timeseries import height_variance, window_average
+        from .windows import height_variance, window_average
 
         e = window_average(self.results.kinetic_energy)
         h = window_average(self.results.height)
@@ -193,7 +193,7 @@ class ZeroFrequencyDiffusion(_Collect):
         self.components, self.remove_drift = components, remove_drift
 
     def _conclude(self):
-        from .timeseries import zero_frequency_diffusion
+        from .diffusion import zero_frequency_diffusion
 
         if np.isnan(self._vel).any():
             raise ValueError("the trajectory has no velocities: D_p needs them")

@@ -240,7 +240,7 @@ def _positions_box_mask(source, index):
     """(F, N, 3) positions, (3,) box, (N,) fixed mask from any supported source."""
     from ase import Atoms
 
-    from ..io._frames import frame_arrays
+    from ..io import frame_arrays
 
     if isinstance(source, (str, os.PathLike)):
         from ..io.h5md import read_h5md

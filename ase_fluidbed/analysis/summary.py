@@ -11,9 +11,6 @@ Units: reduced (``E`` in ``U0^2``, ``H`` in ``a``, ``V_H`` in ``a^2``, ``D_p`` i
 """
 from __future__ import annotations
 
-import csv
-import io
-import json
 import math
 import os
 import warnings
@@ -24,12 +21,12 @@ from ..io import records
 from ..io.records import atomic_write_text, read_table  # noqa: F401 - re-exported
 from .phases import DEFAULTS as PHASE_DEFAULTS
 from .phases import classify_phase
+from .diffusion import effective_viscosity, msd_diffusion, zero_frequency_diffusion
 from .statistics import non_gaussian_parameter
+from .trajectory import as_trajectory, components_name, inplane_components
 from .transport import diffusion_by_component, segment_length_scan
-from .timeseries import (as_trajectory, components_name, effective_viscosity, energy_series,
-                         given_window, height_series, height_variance, inplane_components,
-                         msd_diffusion, regular_window, window_average,
-                         zero_frequency_diffusion)
+from .windows import (energy_series, given_window, height_series, height_variance,
+                      regular_window, window_average)
 
 #: Scalars of :func:`~ase_fluidbed.analysis.voids.void_statistics` kept in the summary
 #: (as ``void_<name>``; NaN for 3D scenes, where the planar void analysis does not apply).

@@ -30,7 +30,8 @@ import math
 import numpy as np
 from scipy import stats
 
-from .fits import PAPER, fit_linear
+from .fits import fit_linear
+from .paper import PAPER
 from .phases import CHANNELING
 
 REPRODUCED, DIFFERS, MARGINAL, UNRESOLVED = ("reproduced", "differs", "marginal",

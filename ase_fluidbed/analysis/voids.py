@@ -301,7 +301,7 @@ def void_statistics(trajectory, *, t_start=None, t_end=None, every=2, spacing=1.
         ``frame_bubbles``, ``frame_channel``, ``frame_gap``; ``phi_hist`` (counts of the field's
         values in :data:`PHI_BINS`) and a subsample ``phi_values``.
     """
-    from .timeseries import as_trajectory
+    from .trajectory import as_trajectory
 
     tr = as_trajectory(trajectory)
     t = np.asarray(tr.times, float)

@@ -16,6 +16,7 @@ All numbers are in the reduced units of :mod:`ase_fluidbed.units` (length ``a``,
 ``a/U0``, velocity ``U0``), including where a foreign tool labels them Å or ps.
 MDAnalysis is imported only by the functions that need it.
 """
+from ._frames import frame_arrays
 from .checkpoint import read_checkpoint, restore_checkpoint, write_checkpoint
 from .extxyz import write_extxyz
 from .h5md import (H5MDWriter, h5md_fixed_mask, h5md_frame_count, read_h5md,
@@ -25,6 +26,7 @@ from .mdanalysis import to_universe
 
 __all__ = [
     "H5MDWriter",
+    "frame_arrays",
     "read_h5md",
     "read_h5md_metadata",
     "h5md_frame_count",
