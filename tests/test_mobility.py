@@ -109,8 +109,26 @@ def test_translation_invariance_and_unwrapped_positions():
 
 
 def test_ewald_parameters_thin_cell_uses_few_k_vectors():
+    from ase_fluidbed.hydro.ewald import _REAL_COST_PER_TERM, _cutoffs, _lattice_count
+
+    lengths = np.asarray(PAPER_CELL, float)
+
+    def cost(xi):
+        rc, kc = _cutoffs(xi, 1e-10, lengths)
+        return (_REAL_COST_PER_TERM * _lattice_count(rc, lengths)
+                + _lattice_count(kc, 2 * np.pi / lengths, half=True))
+
     p = ewald_parameters(PAPER_CELL, 1e-10)
-    assert p.xi > 0 and p.r_cut > 0 and p.k_cut > 0
+    # the chosen split is the cheapest on the thin lattice: a factor 1.5 either way costs
+    # more, and in the 2 a direction (k_y = pi) only a handful of wavenumbers are summed
+    assert cost(p.xi) <= min(cost(p.xi * 1.5), cost(p.xi / 1.5))
+    assert int(np.floor(p.k_cut / (2 * np.pi / 2.0))) <= 3
+    # and it delivers the accuracy asked for, against a far tighter sum
+    rng = np.random.default_rng(11)
+    pos = _random_nonoverlapping(rng, 5, PAPER_CELL)
+    m = mobility_matrix(pos, PAPER_CELL, tol=1e-10)
+    ref = mobility_matrix(pos, PAPER_CELL, tol=1e-14)
+    assert np.abs(m - ref).max() < 1e-9
     with pytest.raises(ValueError):
         ewald_parameters(PAPER_CELL, -1.0)
 

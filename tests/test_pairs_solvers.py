@@ -166,7 +166,10 @@ def test_single_precision_far_field_error_is_small():
         v[prec] = solve_terminal_velocities(atoms.positions, cell, fixed, s,
                                             flow=0.3).terminal_velocities
     err = np.abs(v["single"] - v["double"]).max() / np.abs(v["double"]).max()
-    assert 0 < err < 1e-4
+    # float32 round-off (6e-8) amplified by the conditioning of M-infinity in the paper's
+    # bed (measured 2.1e-6 here): a solve left in single precision, or a double solve
+    # reported as single (err = 0), fails
+    assert 1e-7 < err < 1e-5
     with pytest.raises(ValueError, match="far_field_precision"):
         HydroSettings(far_field_precision="half")
 

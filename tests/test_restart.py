@@ -67,29 +67,32 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-T_SIGNAL = 200.0  # [a/U0]; a few seconds of wall time, so the signal lands mid-run
+T_NEVER = 1e6  # [a/U0]: hours of wall time, so the run can only end by the signal
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_writes_checkpoint_and_resume_completes(tmp_path, sig):
-    # long enough that the signal (1 s after the trajectory appears) lands mid-run
-    ref = simulate_point(total_time=T_SIGNAL, out_dir=tmp_path / "ref", atoms=small_bed(), **RUN)
+    # a run that cannot finish on its own: if the signal path is broken the run goes on
+    # and the wait below times out (no skip can hide it)
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(out), str(T_SIGNAL)],
+    proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(out), str(T_NEVER)],
                             stdout=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while not (out / "trajectory.h5md").exists() and time.time() < deadline:
+    while not (out / "checkpoint.npz").exists() and time.time() < deadline:
         time.sleep(0.05)
-    time.sleep(1.0)
+    time.sleep(0.5)
     proc.send_signal(sig)
-    rc = proc.wait(timeout=120)
-    if rc == 0 or "finished" in proc.stdout.read():
-        pytest.skip("the run finished before the signal arrived")
-    assert rc == 3
+    try:
+        rc = proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    assert rc == 3, "the run did not stop with RunInterrupted on the signal"
     ck = read_checkpoint(out / "checkpoint.npz")
-    assert ck["time"] < T_SIGNAL
-    res = simulate_point(total_time=T_SIGNAL, out_dir=out, atoms=small_bed(), **RUN)
+    assert 0 < ck["time"] < T_NEVER
+    t_end = float(ck["time"]) + 5.0
+    res = simulate_point(total_time=t_end, out_dir=out, atoms=small_bed(), **RUN)
     assert res["resumed_from"] == pytest.approx(ck["time"])
+    ref = simulate_point(total_time=t_end, out_dir=tmp_path / "ref", atoms=small_bed(), **RUN)
     last_ref = read_h5md(ref["trajectory"], index=-1)
     last = read_h5md(res["trajectory"], index=-1)
     assert np.array_equal(last.positions, last_ref.positions)
