@@ -72,13 +72,24 @@ def test_dp_drift_removal(ou):
 
 
 def test_dp_3d_components_and_mu_e():
-    t, x, u = ou_run(1001, 64, 0.1, 0.5, 1.0, seed=3, planar=False)
+    # 3D OU velocities, tau = 0.5, sigma = 1: D = sigma^2 tau = 0.5 per component; the
+    # effective viscosity of eq. (11) at u = 0.3 is then 0.6 / a (a known answer, not the
+    # formula restated)
+    from ase_fluidbed.analysis.transport import diffusion_by_component
+
+    t, x, u = ou_run(4001, 256, 0.1, 0.5, 1.0, seed=3, planar=False)
     r = zero_frequency_diffusion(t, u, positions=x)
     assert r.components == (0, 1, 2)
     assert inplane_components(x) == (0, 1, 2)
-    mu, mu_err = effective_viscosity(0.3, r.D_p, r.error)
-    assert mu == pytest.approx(0.3 / r.D_p)
-    assert mu_err == pytest.approx(mu * r.error / r.D_p)
+    # one window: the periodogram's scatter is beaten down by the 256 spheres only
+    assert abs(r.D_p - 0.5) < 3 * r.error and r.error < 0.1
+    # eight segments (analysis.transport): every component, with a small error
+    seg = diffusion_by_component(t, x, u, components=(0, 1, 2))
+    for c in "xyz":
+        assert abs(seg[c].D - 0.5 * (1 + seg[c].bias)) < 3 * seg[c].error
+        assert seg[c].error < 0.04
+    mu, mu_err = effective_viscosity(0.3, seg["x"].D, seg["x"].error)
+    assert abs(mu - 0.6) < 3 * mu_err and mu_err < 0.05
     assert np.isnan(effective_viscosity(0.3, 0.0)[0])
 
 
