@@ -206,6 +206,14 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         L.append("u_c and A_E at every St (eq. 6; the paper finds u_c independent of St): "
                  + "; ".join(f"St {b['stokes']:g}: u_c = {_fmt(b['u_c'], b['u_c_err'])}, "
                              f"A_E = {_fmt(b['A_E'], b['A_E_err'])}" for b in by) + ".\n")
+    bf = fits["st_transition"].get("by_flow") or []
+    if bf:
+        L.append("Channel–bubble transition on every u∞ line (V_H(St) crossing the geometric "
+                 "mean of its channeling and bubbling plateaus): " + "; ".join(
+                     f"u∞ {b['flow']:g}: "
+                     + (f"St = {_fmt(b['st_transition'], b['st_transition_err'])}"
+                        if b["st_transition"] is not None else f"— ({b['reason']})")
+                     for b in bf) + ".\n")
     L += _methods(t)
     L += _msd_check(t)
     if numerics is not None:

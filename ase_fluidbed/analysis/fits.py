@@ -517,8 +517,9 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
         ``{key: entry}`` for the keys of :data:`FIT_KEYS`, each entry
         ``{"value", "error", "reason", "condition", "n_points", "params", "paper", ...}``
         (``value``/``error`` None with a ``reason`` when impossible).  ``u_c`` carries
-        ``by_stokes`` (the fit at every ``St``), ``C_H`` carries ``vs_flow`` (``C_H`` at
-        every ``u_inf`` and the linear fit ``C_H(u_inf)``).
+        ``by_stokes`` (the fit at every ``St``), ``st_transition`` carries ``by_flow``
+        (the transition on every ``u_inf`` line with enough fluidized points), ``C_H``
+        carries ``vs_flow`` (``C_H`` at every ``u_inf`` and the linear fit ``C_H(u_inf)``).
     results : dict of str -> FitResult
         The fit objects (``"energy_flow"``, ``"mu_flow"``, ``"c4c2_flow"``,
         ``"height_stokes"``, ``"transition"``, ``"C_H_flow"``, ``"energy_flow@St=..."``).
@@ -608,7 +609,18 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
                               method=transition_method,
                               condition={"flow": u_ref, "flow_reference": flow_ref})
         results["transition"] = r
-        fits["st_transition"] = r.entry("st_transition")
+        by_flow = []
+        for u in flow_vals:
+            if cnt.get(u, 0) < min_points:
+                continue
+            m = at_u(u) & fl
+            ru = transition_stokes(st[m], col["V_H"][m], col["V_H_err"][m], phase[m],
+                                   method=transition_method, condition={"flow": u})
+            results[f"transition@u={u:g}"] = ru
+            by_flow.append({"flow": u, "st_transition": _f(ru.params.get("st_transition")),
+                            "st_transition_err": _f(ru.errors.get("st_transition")),
+                            "bracket": ru.condition.get("bracket"), "reason": ru.reason})
+        fits["st_transition"] = r.entry("st_transition", {"by_flow": by_flow})
 
     # --- eq. 18 at every u_inf (bubbling points), reference at flow_ref
     ch_rows = []
