@@ -348,6 +348,10 @@ def _cmd_velocities(args):
     from .scenes import get_scene
     from .spheres import fixed_mask
 
+    for flag, value in (("--stokes", args.stokes), ("--integrator", args.integrator)):
+        if value is not None:
+            raise ValueError(f"{flag} does not enter the terminal velocities of eq. (2) "
+                             "(they depend on positions and the flow only); drop it")
     atoms = get_scene(args.scene, seed=args.seed, progress=True)
     preset, extra = _resolved(args)
     args.flow, args.stokes, system = _point(args)

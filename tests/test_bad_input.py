@@ -10,11 +10,11 @@ NaN / inf positions, velocities        hydro/validation.check_positions, calcula
 St < 0, dt <= 0                        dynamics.EffectiveStokesDynamics, runner.simulate_point, collisions
 unknown scene / knob                   scenes.get_scene, runner.simulate_point, calculator, cli
 all spheres fixed                      hydro/resistance.solve_terminal_velocities
-no fixed sphere under a bed            scenes.bed (the runner: missing)
-spheres leave the cell in one step     collisions (chords of ~100 cells); dynamics (|V| dt > Lz): missing
+no fixed sphere under a bed            scenes.bed, runner.simulate_point
+spheres leave the cell in one step     collisions (chords of ~100 cells), dynamics (|V| dt > Lz)
 =====================================  ==========================================================
 
-Tests of checks that do not exist yet are ``xfail(strict=True, reason="missing check: ...")``.
+Every check in the table exists and is tested at each entry point named.
 """
 import math
 import re

@@ -53,3 +53,10 @@ def test_sweep_analyse_report_chain(tmp_path, capsys):
 def test_analyse_missing_file_is_a_clear_error(tmp_path, capsys):
     assert main(["analyse", str(tmp_path / "nope.h5md"), "--flow", "0.3", "--stokes", "1"]) == 2
     assert "no such H5MD file" in capsys.readouterr().err
+
+
+def test_velocities_refuses_flags_it_cannot_use(capsys):
+    # St and the integrator do not enter eq. (2): a silently ignored flag would mislead
+    for extra in (["--stokes", "3"], ["--integrator", "frozen"]):
+        assert main(["velocities", "--flow", "0.3", *extra]) == 2
+        assert "does not enter the terminal velocities" in capsys.readouterr().err
