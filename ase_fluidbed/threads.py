@@ -1,8 +1,11 @@
 """Thread policy for the numerical kernels (numba ``prange`` and the BLAS/LAPACK pool).
 
 On few cores, OpenBLAS and numba worker threads that spin between many small calls cost
-more than they save: on the 2-core reference machine a 28-sphere step ran 4x faster on
-one thread than on two (``benchmarks/bench_performance.py`` measures the crossover).
+more than they save: on the 2-core reference machine (two hyperthreads of one core) a
+28-sphere step ran 4x faster on one thread than on two, and a Cholesky of 798 unknowns
+took 7.5 ms on one thread against 13 ms on two under load (timed by hand when the policy
+was set; no benchmark repeats it, so re-time it before moving ``SMALL_PROBLEM`` on other
+hardware).
 :func:`kernel_threads` therefore picks one thread below ``SMALL_PROBLEM`` unknowns and
 all available threads above it, and :func:`limit_threads` applies a choice to both pools
 for the duration of a block.  ``ASE_FLUIDBED_THREADS`` overrides the choice.
