@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .analysis.phases import FLUIDIZED
 from .plots import MARKERS, _figure, _legend
 
 _FEATURE_LABELS = {"log_e": "log10(Ē / u∞²)", "log_vh": "log10(V_H / a²)",
@@ -161,7 +162,8 @@ def plot_diffusion_checks(table, points_dir=None, scan_points=((0.3, 1.0), (0.3,
     m = np.asarray(table["D_msd"], float)
     me = np.asarray(table["D_msd_err"], float)
     ph = np.asarray(table.get("phase", [None] * len(d)), dtype=object)
-    ok = np.isfinite(d) & np.isfinite(m) & (d > 0) & (m > 0)
+    # a resting bed has no diffusion to compare: its D are round-off
+    ok = np.isfinite(d) & np.isfinite(m) & (d > 0) & (m > 0) & np.isin(ph, FLUIDIZED)
     ax = axes[0, 0]
     for p, style in MARKERS.items():
         k = ok & (ph == p)
@@ -177,7 +179,7 @@ def plot_diffusion_checks(table, points_dir=None, scan_points=((0.3, 1.0), (0.3,
     ax.set_ylabel("D_x, segment-averaged ω = 0 [a U0]")
     _legend(ax)
     s = np.asarray(table.get("D_msd_sigma", np.full(len(d), np.nan)), float)
-    s = s[np.isfinite(s)]
+    s = s[np.isfinite(s) & ok]
     ax = axes[0, 1]
     if len(s):
         ax.hist(s, bins=20, color="0.6", edgecolor="k")

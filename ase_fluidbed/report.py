@@ -320,22 +320,31 @@ def _methods(t):
 
 
 def _msd_check(t):
-    d, dm = (np.asarray(t.get(k, []), float) for k in ("D_p", "D_msd"))
-    de = np.asarray(t.get("D_p_err", []), float)
+    from .analysis.phases import FLUIDIZED
+
+    d, dm, de, dme = (np.asarray(t.get(k, []), float)
+                      for k in ("D_p", "D_msd", "D_p_err", "D_msd_err"))
     if not len(d) or not len(dm):
         return []
-    m = np.isfinite(d) & np.isfinite(dm) & (dm > 0) & (d > 0)
+    ph = np.asarray(t.get("phase", [None] * len(d)), dtype=object)
+    m = np.isfinite(d) & np.isfinite(dm) & (dm > 0) & (d > 0) & np.isin(ph, FLUIDIZED)
+    head = "## D_p against the EinsteinMSD slope\n"
     if not m.any():
-        return ["## D_p against the EinsteinMSD slope\n", "No point has both.\n"]
+        return [head, "No fluidized run has both.\n"]
     r = d[m] / dm[m]
-    pull = (d[m] - dm[m]) / de[m]
+    pull = (d[m] - dm[m]) / np.hypot(de[m], dme[m])
     pull = pull[np.isfinite(pull)]
-    return ["## D_p against the EinsteinMSD slope\n",
-            f"Over {int(m.sum())} points: D_p / D_msd median {np.median(r):.3g} "
-            f"(range {r.min():.3g}–{r.max():.3g}); (D_p − D_msd)/D_p_err median "
-            f"{np.median(pull) if len(pull) else float('nan'):.2g}. (D_msd: MDAnalysis "
-            "EinsteinMSD over ΔT, MSD = 2 d D t fitted between 10 % and 50 % of the longest "
-            "lag, centre-of-mass drift removed the same way.)\n"]
+    return [head,
+            f"Over {int(m.sum())} fluidized runs: D_p / D_msd median {np.median(r):.3g} "
+            f"(range {r.min():.3g}–{r.max():.3g}); (D_p − D_msd)/combined error: mean "
+            f"{pull.mean() if len(pull) else float('nan'):+.2f}, std "
+            f"{pull.std() if len(pull) else float('nan'):.2f} (1 if the errors are right "
+            "and the two agree), |z| > 3 in "
+            f"{int(np.sum(abs(pull) > 3))} run(s). D_msd: MDAnalysis EinsteinMSD of the x "
+            "displacements over ΔT, MSD = 2 D t fitted between 10 % and 50 % of the longest "
+            "lag, centre-of-mass drift removed the same way, error from 4 sub-windows. "
+            "Per run: `D_msd_ratio`, `D_msd_sigma` in `summary.csv`; "
+            "`figures/diffusion_checks.png`.\n"]
 
 
 def _points(t):
