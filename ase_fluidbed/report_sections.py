@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis.classify import ETA_MIN, classify_grid
+from .analysis.classify import ETA_MIN, MIN_VALUES, classify_grid
 from .analysis.phases import PHASES
 from .analysis.summary import aggregate_points
 from .analysis.verdicts import (ch_proportional_to_flow, compare_value,
@@ -58,7 +58,8 @@ def classify_table(table, *, band=1.0):
 def phases_record(agg, grid):
     """``phases.json`` content: the cuts and every point's features and phase."""
     cuts = {k: {"threshold": c.threshold, "eta": c.eta, "n_values": int(len(c.values)),
-                "splits": bool(np.isfinite(c.eta) and c.eta >= ETA_MIN)}
+                "splits": bool(np.isfinite(c.eta) and c.eta >= ETA_MIN
+                               and len(c.values) >= MIN_VALUES)}
             for k, c in grid.cuts.items()}
     pts = []
     for i in range(len(grid.phase)):
@@ -78,15 +79,19 @@ def phase_section(agg, grid):
          "itself (`analysis.classify`: Otsu's cut of the histogram, separability η = "
          "between-class / total variance; a cut is used only when η ≥ "
          f"{ETA_MIN:g}, i.e. the values really fall into two groups — one Gaussian group "
-         "gives 0.64). The histograms are in `figures/phase_features.png`.\n",
+         f"gives 0.64 — and rests on at least {MIN_VALUES} points). The histograms are in "
+         "`figures/phase_features.png`.\n",
          "| feature | points | cut | η | used |", "|---|---|---|---|---|"]
     names = {"log_e": "log10(Ē/u∞²), all points",
              "log_vh": "log10 V_H, fluidized points",
              "log_flux": "log10(bubble rate × climb), fluidized points"}
     for k in ("log_e", "log_vh", "log_flux"):
         ok = np.isfinite(c[k].eta) and c[k].eta >= ETA_MIN
+        enough = len(c[k].values) >= MIN_VALUES
+        used = "yes" if ok and enough else ("no (one group)" if enough else
+                                           f"no (< {MIN_VALUES} points)")
         L.append(f"| {names[k]} | {len(c[k].values)} | {c[k].threshold:.3g} | "
-                 f"{c[k].eta:.3f} | {'yes' if ok else 'no (one group)'} |")
+                 f"{c[k].eta:.3f} | {used} |")
     if np.isfinite(c["log_vh"].threshold):
         L.append(f"\nThe V_H cut is {10 ** c['log_vh'].threshold:.3g} a² "
                  f"(log10 = {c['log_vh'].threshold:.2f}).")

@@ -89,3 +89,13 @@ def test_no_fixed_points_when_energy_is_one_group():
     g = classify_grid(t)
     assert "fixed" not in set(g.phase)
     assert set(g.phase) == {"bubbling", "channeling"}
+
+
+def test_too_few_points_do_not_make_a_cut():
+    t = synthetic_grid()
+    keep = (t["stokes"] == 10.0) | (t["flow"] == 0.05)
+    t = {k: v[keep] for k, v in t.items()}          # 3 fixed + 2 fluidized points
+    g = classify_grid(t)
+    # five points: no cut on log_e (fewer than MIN_VALUES), so nothing is called fixed
+    assert "fixed" not in set(g.phase)
+    assert set(g.phase) == {"fluidized"}

@@ -22,7 +22,8 @@ Features (one value per point; seeds averaged first):
    Each gets its own Otsu cut over the fluidized points.  Both above: **bubbling**; both
    below: **channeling**; the two views disagree, or ``V_H`` lies within
    ``band`` errors of its cut: **transition** (the paper's triangles, Fig. 1).
-   A feature whose cut has ``eta < ETA_MIN`` is taken to be one group: no fixed points
+   A feature whose cut has ``eta < ETA_MIN``, or fewer than ``MIN_VALUES`` values, is
+   taken to be one group: no fixed points
    (for ``log_e``), or no vote (for ``log_vh``/``log_flux``); with neither vote the
    fluidized points are labelled ``"fluidized"`` (phase not resolved by the data).
 3. The fraction of frames with a spanning channel (``void_channel_fraction``) is
@@ -43,6 +44,10 @@ from .phases import BUBBLING, CHANNELING, FIXED, FLUIDIZED_UNRESOLVED, TRANSITIO
 #: group gives 2/pi = 0.64 at its best cut, a uniform one 0.75; two groups separated by
 #: three of their widths give ~0.9.
 ETA_MIN = 0.8
+
+#: Values a cut needs: below this a histogram cannot show two groups (two points always
+#: "split" with eta = 1).
+MIN_VALUES = 8
 
 #: Floor added before taking logs of a feature that can be exactly 0 (no bubble at all).
 FLUX_FLOOR = 1e-4
@@ -115,7 +120,8 @@ def otsu_threshold(values, bins=64):
 
 
 def _splits(cut):
-    return bool(np.isfinite(cut.threshold) and np.isfinite(cut.eta) and cut.eta >= ETA_MIN)
+    return bool(np.isfinite(cut.threshold) and np.isfinite(cut.eta) and cut.eta >= ETA_MIN
+                and len(cut.values) >= MIN_VALUES)
 
 
 def _names(*cuts):
