@@ -14,7 +14,8 @@ from .analysis.phases import FLUIDIZED
 from .plots import MARKERS, _figure, _legend
 
 _FEATURE_LABELS = {"log_e": "log10(Ē / u∞²)", "log_vh": "log10(V_H / a²)",
-                   "log_flux": "log10(bubble rate × climb / (U0))"}
+                   "gap": "distributor gap height [a]",
+                   "log_flux": "log10(bubble rate × climb / U0) (no vote)"}
 
 
 def plot_phase_features(grid):
@@ -25,8 +26,8 @@ def plot_phase_features(grid):
     ----------
     grid : GridPhases
     """
-    fig, axes = _figure(3, 1, size=(12.0, 3.4))
-    for ax, key in zip(axes[0], ("log_e", "log_vh", "log_flux")):
+    fig, axes = _figure(4, 1, size=(15.0, 3.4))
+    for ax, key in zip(axes[0], ("log_e", "log_vh", "gap", "log_flux")):
         cut = grid.cuts[key]
         v = cut.values
         if len(v):

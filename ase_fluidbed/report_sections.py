@@ -84,8 +84,9 @@ def phase_section(agg, grid):
          "| feature | points | cut | η | used |", "|---|---|---|---|---|"]
     names = {"log_e": "log10(Ē/u∞²), all points",
              "log_vh": "log10 V_H, fluidized points",
-             "log_flux": "log10(bubble rate × climb), fluidized points"}
-    for k in ("log_e", "log_vh", "log_flux"):
+             "gap": "distributor gap height [a], fluidized points",
+             "log_flux": "log10(bubble rate × climb), fluidized points (reported, no vote)"}
+    for k in ("log_e", "log_vh", "gap", "log_flux"):
         ok = np.isfinite(c[k].eta) and c[k].eta >= ETA_MIN
         enough = len(c[k].values) >= MIN_VALUES
         used = "yes" if ok and enough else ("no (one group)" if enough else

@@ -40,10 +40,10 @@ def test_otsu_matches_brute_force_between_class_variance():
 
 def synthetic_grid():
     """u in {0.05, 0.3, 0.6}, St in {0.1, 1, 10, 100}: fixed at 0.05; channeling for
-    St <= 1 (small V_H, few short bubble climbs); bubbling for St >= 10."""
+    St <= 1 (small V_H, a tall gap at the distributor); bubbling for St >= 10."""
     rows = {k: [] for k in ("flow", "stokes", "E_mean", "V_H", "V_H_err",
                             "void_bubble_rate", "void_rise_distance",
-                            "void_channel_fraction")}
+                            "void_channel_fraction", "void_gap_height")}
     for u in (0.05, 0.3, 0.6):
         for st in (0.1, 1.0, 10.0, 100.0):
             fixed = u == 0.05
@@ -56,6 +56,7 @@ def synthetic_grid():
             rows["void_bubble_rate"].append(0.0 if fixed else (0.08 if bub else 0.01))
             rows["void_rise_distance"].append(np.nan if fixed else (15.0 if bub else 1.0))
             rows["void_channel_fraction"].append(0.0)
+            rows["void_gap_height"].append(1.0 if fixed else (5.0 if bub else 9.0))
     return {k: np.array(v, float) for k, v in rows.items()}
 
 
@@ -66,6 +67,7 @@ def test_classify_synthetic_grid():
                     np.where(t["stokes"] >= 10, "bubbling", "channeling"))
     assert list(g.phase) == list(want)
     assert g.cuts["log_e"].eta > 0.9 and g.cuts["log_vh"].eta > 0.9
+    assert 5.0 < g.cuts["gap"].threshold < 9.0
 
 
 def test_a_point_near_the_cut_or_with_disagreeing_features_is_transition():
@@ -73,11 +75,10 @@ def test_a_point_near_the_cut_or_with_disagreeing_features_is_transition():
     i = int(np.flatnonzero((t["flow"] == 0.3) & (t["stokes"] == 1.0))[0])
     t["V_H_err"][i] = 5.0            # V_H no longer resolved from the cut
     j = int(np.flatnonzero((t["flow"] == 0.6) & (t["stokes"] == 1.0))[0])
-    t["void_bubble_rate"][j] = 0.08  # bubbles climb, V_H stays small
-    t["void_rise_distance"][j] = 15.0
+    t["void_gap_height"][j] = 5.0    # the gap detaches as in a bubbling bed, V_H small
     g = classify_grid(t)
     assert g.phase[i] == "transition" and "error" in g.reason[i]
-    assert g.phase[j] == "transition" and "opposite" in g.reason[j]
+    assert g.phase[j] == "transition" and "disagree" in g.reason[j]
 
 
 def test_no_fixed_points_when_energy_is_one_group():

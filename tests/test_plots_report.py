@@ -23,7 +23,11 @@ def sweep_dir(tmp_path_factory):
 
 
 def test_report_fits_and_figures(sweep_dir):
-    path = write_report(sweep_dir)
+    # the synthetic spheres move independently: their voids are noise, so the phases are
+    # learned from V_H alone here (the distributor gap is what real beds add)
+    table = read_table(sweep_dir)
+    table.pop("void_gap_height")
+    path = write_report(sweep_dir, table=table)
     text = path.read_text()
     assert path == sweep_dir / "report.md"
     assert "SYNTHETIC DATA" in text

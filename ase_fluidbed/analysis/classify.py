@@ -14,18 +14,23 @@ Features (one value per point; seeds averaged first):
 1. ``log_e = log10(E-bar / u_inf^2)``.  A resting bed has rms speeds far below the flow
    (only settling and collision jitter); a fluidized one moves at speeds of order
    ``u_inf``.  Below the Otsu cut of ``log_e`` over all points: **fixed**.
-2. Among fluidized points, two views of bubbling:
+2. Among fluidized points, two views of the channel--bubble distinction:
    ``log_vh = log10 V_H`` (the paper's own indicator, Fig. 6: every bubble rising through
-   the bed lifts the centre of mass) and ``log_flux = log10(bubble rate x median climb)``
-   (:mod:`ase_fluidbed.analysis.voids`: how much height closed voids climb per unit
-   time — bubbles rise through the bed, the gaps of a channeling bed flicker in place).
-   Each gets its own Otsu cut over the fluidized points.  Both above: **bubbling**; both
-   below: **channeling**; the two views disagree, or ``V_H`` lies within
-   ``band`` errors of its cut: **transition** (the paper's triangles, Fig. 1).
-   A feature whose cut has ``eta < ETA_MIN``, or fewer than ``MIN_VALUES`` values, is
-   taken to be one group: no fixed points
-   (for ``log_e``), or no vote (for ``log_vh``/``log_flux``); with neither vote the
-   fluidized points are labelled ``"fluidized"`` (phase not resolved by the data).
+   the bed lifts the centre of mass) and ``gap`` = ``void_gap_height``, the mean height
+   [a] to which the void rooted at the distributor reaches into the bed
+   (:mod:`ase_fluidbed.analysis.voids`).  The paper's mechanism (Sec. III A): the gap
+   between the fixed and the mobile spheres "may grow into a bubble and propagate
+   upward through the particles, or may construct a channel" -- in a channeling bed
+   the gap stands as a path of fluid up into the bed (a tall gap), in a bubbling bed it
+   detaches as bubbles (a short one).  Each feature gets its own Otsu cut over the
+   fluidized points.  V_H above and gap below their cuts: **bubbling**; V_H below and
+   gap above: **channeling**; the two views disagree, or ``V_H`` lies within ``band``
+   errors of its cut: **transition** (the paper's triangles, Fig. 1).
+   The bubble flux ``log_flux = log10(bubble rate x median climb)`` is reported as a
+   third feature but does not vote: measured along u∞ = 0.2 of the full grid, small
+   closed voids detach from the standing gap of a channeling bed more often than the
+   large bubbles of a bubbling bed are tracked (flux 0.4-0.6 at St <= 2 against 0.08
+   at St = 10), so the flux does not order the phases.
 3. The fraction of frames with a spanning channel (``void_channel_fraction``) is
    reported beside them, not voted with: in the paper's own words "it is hard to
    distinguish the channeling phase from the bubbling phase" from snapshots.
@@ -72,9 +77,10 @@ class GridPhases(NamedTuple):
     """(n,) ``"fixed"``, ``"channeling"``, ``"transition"``, ``"bubbling"`` or
     ``"unknown"``."""
     features: dict
-    """``log_e``, ``log_vh``, ``log_flux``, ``channel_fraction``: (n,) arrays."""
+    """``log_e``, ``log_vh``, ``gap``, ``log_flux``, ``channel_fraction``: (n,) arrays."""
     cuts: dict
-    """``{"log_e": Cut, "log_vh": Cut, "log_flux": Cut}``."""
+    """``{"log_e": Cut, "log_vh": Cut, "gap": Cut, "log_flux": Cut}`` (the last is
+    reported, not voted)."""
     reason: np.ndarray
     """(n,) a short why per point."""
 
@@ -163,8 +169,8 @@ def phase_features(table):
         flux = col("void_bubble_rate") * np.clip(col("void_rise_distance"), 0.0, None)
         flux = np.where(col("void_bubble_rate") == 0, 0.0, flux)
         log_flux = np.log10(flux + FLUX_FLOOR)
-    return {"log_e": log_e, "log_vh": log_vh, "log_flux": log_flux,
-            "channel_fraction": col("void_channel_fraction")}
+    return {"log_e": log_e, "log_vh": log_vh, "gap": col("void_gap_height"),
+            "log_flux": log_flux, "channel_fraction": col("void_channel_fraction")}
 
 
 def classify_grid(table, *, band=1.0):
@@ -175,8 +181,8 @@ def classify_grid(table, *, band=1.0):
     table : dict of str -> array_like
         One row per point (average seeds first,
         :func:`~ase_fluidbed.analysis.summary.aggregate_points`): ``flow``, ``E_mean``,
-        ``V_H``, ``V_H_err``, ``void_bubble_rate``, ``void_rise_distance``,
-        ``void_channel_fraction``.
+        ``V_H``, ``V_H_err``, ``void_gap_height`` (and, reported only,
+        ``void_bubble_rate``, ``void_rise_distance``, ``void_channel_fraction``).
     band : float
         A point whose ``V_H`` lies within ``band`` of its errors of the ``V_H`` cut is
         a transition point (default 1).
@@ -199,7 +205,8 @@ def classify_grid(table, *, band=1.0):
     reason[fixed] = "log10(E/u^2) below its cut"
     fl = known & ~fixed
     cut_v = _cut("log_vh", f["log_vh"][fl])
-    cut_b = _cut("log_flux", f["log_flux"][fl])
+    cut_b = _cut("gap", f["gap"][fl])
+    cut_f = _cut("log_flux", f["log_flux"][fl])
     vh = np.asarray(table["V_H"], float)
     ve = np.asarray(table.get("V_H_err", np.full(n, np.nan)), float)
     for i in np.flatnonzero(fl):
@@ -209,18 +216,18 @@ def classify_grid(table, *, band=1.0):
             votes.append(f["log_vh"][i] > cut_v.threshold)
             thr = 10.0 ** cut_v.threshold
             near = bool(np.isfinite(ve[i]) and abs(vh[i] - thr) <= band * ve[i])
-        if _splits(cut_b) and np.isfinite(f["log_flux"][i]):
-            votes.append(f["log_flux"][i] > cut_b.threshold)
+        if _splits(cut_b) and np.isfinite(f["gap"][i]):
+            votes.append(f["gap"][i] < cut_b.threshold)      # a short gap: bubbling
         if not votes:
             phase[i], reason[i] = FLUIDIZED_UNRESOLVED, "neither feature splits in two"
         elif near:
             phase[i], reason[i] = TRANSITION, "V_H within its error of the cut"
         elif all(votes):
-            phase[i], reason[i] = BUBBLING, "above the cut(s) of " + _names(cut_v, cut_b)
+            phase[i], reason[i] = BUBBLING, "bubbling side of " + _names(cut_v, cut_b)
         elif not any(votes):
-            phase[i], reason[i] = CHANNELING, "below the cut(s) of " + _names(cut_v, cut_b)
+            phase[i], reason[i] = CHANNELING, "channeling side of " + _names(cut_v, cut_b)
         else:
             phase[i] = TRANSITION
-            reason[i] = "V_H and bubble flux on opposite sides of their cuts"
-    return GridPhases(phase, f, {"log_e": cut_e, "log_vh": cut_v, "log_flux": cut_b},
-                      reason)
+            reason[i] = "V_H and the distributor gap disagree"
+    return GridPhases(phase, f, {"log_e": cut_e, "log_vh": cut_v, "gap": cut_b,
+                                 "log_flux": cut_f}, reason)
