@@ -216,6 +216,9 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
                      for b in bf) + ".\n")
     L += _methods(t)
     L += _msd_check(t)
+    from .report_sections import diffusion_convergence_section
+
+    L += diffusion_convergence_section(rd / "points", t)
     if numerics is not None:
         L += numerics_section(numerics)
     if figs:

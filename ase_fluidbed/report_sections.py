@@ -214,3 +214,49 @@ def numerics_section(bench_json):
                          "| | | | | | | |")
         L.append("")
     return L
+
+
+def diffusion_convergence_section(points_dir, table):
+    """Markdown: does ``D_x(T_s)`` still move at the segment length used?
+
+    From each run's ``series.npz`` scan (``T_s = ΔT/8 … ΔT/64``): the change from
+    ``ΔT/16`` to ``ΔT/8`` in units of the larger of the two errors.  A bed whose x motion
+    is still sub-diffusive at ``ΔT/8`` (convection rolls that carry spheres back, hops
+    between rolls) has a ``D_x`` that keeps falling with ``T_s``: neither it nor the
+    EinsteinMSD slope over the window is the long-time coefficient there.
+    """
+    from .analysis.phases import FLUIDIZED
+
+    rows = []
+    ph = {(_key(u, s), int(sd)): p for u, s, sd, p in
+          zip(table["flow"], table["stokes"], table["seed"], table["phase"])}
+    for f in sorted(Path(points_dir).glob("*/series.npz")):
+        with np.load(f) as z:
+            if "D_scan_x" not in z.files:
+                continue
+            d, e, ts = z["D_scan_x"], z["D_scan_x_err"], z["D_scan_length"]
+        name = f.parent.name
+        try:
+            u = float(name.split("_")[0][1:])
+            st = float(name.split("_")[1][2:])
+            sd = int(name.split("_seed")[1])
+        except (IndexError, ValueError):
+            continue
+        if ph.get((_key(u, st), sd)) not in FLUIDIZED or not d[1] > 0:
+            continue
+        z = (d[0] - d[1]) / max(e[0], e[1])
+        rows.append((u, st, sd, float(ts[0]), float(d[0]), float(d[1]), float(z)))
+    if not rows:
+        return []
+    moving = [r for r in rows if r[6] < -2]
+    L = ["**Is D_x converged in T_s?** "
+         f"Over {len(rows)} fluidized runs, D_x(ΔT/8) lies more than 2 σ below "
+         f"D_x(ΔT/16) in {len(moving)}"
+         + (": " + ", ".join(f"u∞ {u:g} St {st:g} seed {sd} ({d1:.3g} → {d0:.3g})"
+                             for u, st, sd, _, d0, d1, _ in moving[:12])
+            + (" …" if len(moving) > 12 else "") if moving else "")
+         + ". There the x motion is still sub-diffusive at the longest segments the "
+           "window allows (convection rolls carry spheres back; the long-time "
+           "coefficient comes from hops between rolls), so D_x is an upper bound and the "
+           "EinsteinMSD slope over the window, lower still, is not converged either.\n"]
+    return L
