@@ -8,6 +8,8 @@
   "epsilon_prime", "C_H", "D_H"}``, each ``{"value", "error", "reason", ...}`` with
   ``value``/``error`` null and a ``reason`` when the fit is impossible on the points
   available;
+* ``results_dir/points.csv``: one row per ``(u_inf, St)``, seeds averaged, with the
+  grid's phase; ``results_dir/phases.json``: the phase cuts and every point's features;
 * ``results_dir/figures/*.png`` (:func:`ase_fluidbed.plots.make_figures`);
 * ``results_dir/report.md``: the comparison table *quantity | paper | this run ± error
   | settings*, the methods, the ``D_p``/MSD cross-check, the figures, every point and
@@ -139,6 +141,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     _restamp_phases(rd / "summary.csv", t)
     atomic_write_text(rd / "phases.json",
                       json.dumps(_jsonable(phases_record(agg, grid)), indent=1) + "\n")
+    _write_points(rd / "points.csv", agg)
     fits, results = fit_all(t, stokes_ref=stokes_ref, flow_ref=flow_ref,
                             energy_method=energy_method)
     verdicts = claims(fits, results, agg, flow_ref=flow_ref)
@@ -233,6 +236,20 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     path = rd / "report.md"
     atomic_write_text(path, "\n".join(L) + "\n")
     return path
+
+
+def _write_points(path, agg):
+    """``points.csv``: one row per (u_inf, St), seeds averaged (``n_seeds``), with the
+    grid's phase -- the numbers the fits and figures use."""
+    from .analysis.summary import SUMMARY_COLUMNS
+    from .io.records import write_table
+
+    n = len(agg.get("flow", []))
+    rows = [{k: (v[i].item() if isinstance(v[i], np.generic) else v[i])
+             for k, v in agg.items() if not k.startswith("settings.")} for i in range(n)]
+    write_table(rows, path, leading=("flow", "stokes", "n_seeds", "phase",
+                                     *[c for c in SUMMARY_COLUMNS
+                                       if c not in ("flow", "stokes", "seed", "phase")]))
 
 
 def _restamp_phases(path, table):
