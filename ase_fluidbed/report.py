@@ -378,22 +378,29 @@ def _points(t):
 
     L = ["## Points\n",
          "| u∞ | St | seed | status | phase | Ē ± err | H̄ ± err | V_H ± err | D_p ± err | "
-         "μ_e ± err | C4/C2² ± err | ΔT (start) | steps | s |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "D_p/D_msd (σ) | μ_e ± err | C4/C2² ± err | ΔT (start) | steps | s |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i in range(n):
         if g("status", i) != "ok":
             L.append(f"| {g('flow', i):g} | {g('stokes', i):g} | {_seed(g('seed', i))} | "
-                     f"{g('status', i)} | — | {g('error', i)} | | | | | | | | |")
+                     f"{g('status', i)} | — | {g('error', i)} | | | | | | | | | |")
             continue
         L.append(
             f"| {g('flow', i):g} | {g('stokes', i):g} | {_seed(g('seed', i))} | ok | "
             f"{g('phase', i)} | {_fmt(g('E_mean', i), g('E_err', i))} | "
             f"{_fmt(g('H_mean', i), g('H_err', i))} | {_fmt(g('V_H', i), g('V_H_err', i))} | "
-            f"{_fmt(g('D_p', i), g('D_p_err', i))} | {_fmt(g('mu_e', i), g('mu_e_err', i))} | "
+            f"{_fmt(g('D_p', i), g('D_p_err', i))} | {_ratio(g('D_msd_ratio', i), g('D_msd_sigma', i))} | "
+            f"{_fmt(g('mu_e', i), g('mu_e_err', i))} | "
             f"{_fmt(g('c4c2', i), g('c4c2_err', i))} | {_fmt(g('time_window', i))} "
             f"({_fmt(g('t_start', i))}) | {_fmt(g('steps', i))} | {_fmt(g('seconds', i))} |")
     L.append("")
     return L
+
+
+def _ratio(r, z):
+    if r is None or z is None or not (math.isfinite(r) and math.isfinite(z)):
+        return "—"
+    return f"{r:.3g} ({z:+.1f})"
 
 
 def _seed(v):
