@@ -389,7 +389,7 @@ def _points(t):
             f"| {g('flow', i):g} | {g('stokes', i):g} | {_seed(g('seed', i))} | ok | "
             f"{g('phase', i)} | {_fmt(g('E_mean', i), g('E_err', i))} | "
             f"{_fmt(g('H_mean', i), g('H_err', i))} | {_fmt(g('V_H', i), g('V_H_err', i))} | "
-            f"{_fmt(g('D_p', i), g('D_p_err', i))} | {_ratio(g('D_msd_ratio', i), g('D_msd_sigma', i))} | "
+            f"{_fmt(g('D_p', i), g('D_p_err', i))} | {_ratio(g('D_msd_ratio', i), g('D_msd_sigma', i)) if g('phase', i) != 'fixed' else '—'} | "
             f"{_fmt(g('mu_e', i), g('mu_e_err', i))} | "
             f"{_fmt(g('c4c2', i), g('c4c2_err', i))} | {_fmt(g('time_window', i))} "
             f"({_fmt(g('t_start', i))}) | {_fmt(g('steps', i))} | {_fmt(g('seconds', i))} |")
