@@ -94,8 +94,12 @@ def phase_section(agg, grid):
         L.append(f"| {names[k]} | {len(c[k].values)} | {c[k].threshold:.3g} | "
                  f"{c[k].eta:.3f} | {used} |")
     if np.isfinite(c["log_vh"].threshold):
+        used = np.isfinite(c["log_vh"].eta) and c["log_vh"].eta >= ETA_MIN and \
+            len(c["log_vh"].values) >= MIN_VALUES
         L.append(f"\nThe V_H cut is {10 ** c['log_vh'].threshold:.3g} a² "
-                 f"(log10 = {c['log_vh'].threshold:.2f}).")
+                 f"(log10 = {c['log_vh'].threshold:.2f})"
+                 + ("." if used else ": not used — log10 V_H spreads over the fluidized "
+                    "points without a gap, so V_H alone does not split them in two."))
     counts = {p: int(np.sum(grid.phase == p)) for p in (*PHASES, "unknown")}
     L.append("\nPoints per phase: " + ", ".join(f"{p} {n}" for p, n in counts.items() if n)
              + ".\n")
