@@ -535,7 +535,7 @@ def build_parser():
     rp = sub.add_parser("report", help="phases, fits, verdicts, figures and report.md of a "
                                        "sweep",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    rp.add_argument("results", nargs="?", default="results/paper_quick",
+    rp.add_argument("results", nargs="?", default="results/paper_full",
                     help="sweep folder with summary.csv")
     rp.add_argument("--no-figures", action="store_true", help="fits and table only")
     rp.add_argument("--numerics", default=None,

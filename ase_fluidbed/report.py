@@ -108,7 +108,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     Parameters
     ----------
     results_dir : str or os.PathLike
-        Folder with ``summary.csv`` (e.g. ``results/paper_quick``).
+        Folder with ``summary.csv`` (e.g. ``results/paper_full``).
     table : dict, optional
         Summary table (default: read ``summary.csv``).
     stokes_ref, flow_ref : float
@@ -415,7 +415,7 @@ def main(argv=None):
     import sys
 
     args = sys.argv[1:] if argv is None else argv
-    rd = args[0] if args else os.path.join("results", "paper_quick")
+    rd = args[0] if args else os.path.join("results", "paper_full")
     print(write_report(rd))
     return 0
 
