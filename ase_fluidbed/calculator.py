@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
+from .hydro.dense_limits import MATRIX_FREE_CROSSOVER
 from .hydro.resistance import HydroSettings, TerminalVelocitySolver
 from .presets import CALCULATOR_KNOBS, DEFAULT_PRESET, PRESETS, resolve_preset
 from .spheres import fixed_mask, periodic_lengths
@@ -96,7 +97,12 @@ class StokesianCalculator(Calculator):
         for large 3D problems; on the paper's bed the lubrication changes too much per
         step, see ``benchmarks/bench_performance.py``).
         ``"matrix_free"``: spectral Ewald products and sparse lubrication in GMRES, no
-        dense matrix (large 3D beds; terminal velocities only, no ``forces``).
+        dense matrix (large beds, 3D or planar; terminal velocities only, no ``forces``).
+    matrix_free_above : int or None
+        Solved unknowns (``3N``, ``2N`` planar) from which the ``"matrix_free"`` path is
+        taken whatever ``linear_solver`` says (then no ``forces``); default
+        :data:`~ase_fluidbed.hydro.dense_limits.MATRIX_FREE_CROSSOVER`, None: never.  A
+        dense solve too large for the available memory raises ``MemoryError``.
     cg_tol : float
         Relative residual at which the conjugate gradients ("mixed", "cg") or GMRES
         ("matrix_free") stop.
@@ -126,6 +132,7 @@ class StokesianCalculator(Calculator):
     default_parameters = dict(flow=0.0, gravity=-1.0, xi=None, lubrication=True,
                               overlap_tol=1e-6, planar="auto", far_field="auto",
                               table_spacing=None, preset=DEFAULT_PRESET,
+                              matrix_free_above=MATRIX_FREE_CROSSOVER,
                               timestep=PRESETS[DEFAULT_PRESET].timestep,
                               integrator=PRESETS[DEFAULT_PRESET].integrator,
                               **PRESETS[DEFAULT_PRESET].calculator_knobs())
@@ -198,7 +205,8 @@ class StokesianCalculator(Calculator):
         self._solver = TerminalVelocitySolver(settings, refresh=float(p["far_field_refresh"]),
                                               linear_solver=p["linear_solver"],
                                               cg_tol=float(p["cg_tol"]),
-                                              pair_skin=float(p["pair_skin"]))
+                                              pair_skin=float(p["pair_skin"]),
+                                              matrix_free_above=p["matrix_free_above"])
         return settings
 
     @property

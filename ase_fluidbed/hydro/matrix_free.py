@@ -1,64 +1,273 @@
 """Terminal velocities of the full model ``R = (M^inf)^-1 + R_lub`` without dense matrices.
 
 Units: lengths in ``a``, velocities in ``U0``, forces in ``6 pi mu a U0``, resistance in
-``6 pi mu a``.
+``6 pi mu a``.  Generalized vectors are interleaved over the ``nc`` components solved:
+``(0, 1, 2)`` in 3D, ``(0, 2)`` for planar scenes (all spheres at one ``y``; the ``xy`` and
+``yz`` couplings cancel, see :mod:`.resistance`, and ``V_y = 0``).
 
-For large 3D beds the dense path (:mod:`.resistance`) needs ``(M^inf)^-1`` — ``O(N^2)``
+For large beds the dense path (:mod:`.resistance`) needs ``(M^inf)^-1`` — ``O(N^2)``
 memory and ``O(N^3)`` time.  Here ``M^inf`` enters only through its product with a
-vector (spectral Ewald, :class:`~.spectral_ewald.SpectralEwaldMobility`, ``O(N log N)``)
-and ``R_lub`` as a sparse matrix (:func:`~.lubrication.lubrication_sparse`, ``O(N)``).
+vector (:class:`~.fast_ewald.FastEwaldMobility`, ``O(N log N)``) and ``R_lub`` as a
+sparse matrix (:func:`~.lubrication.lubrication_sparse`, ``O(N)``).
 
 Formulation
 -----------
 With ``W = U - u`` the velocities relative to the flow ``u = u^inf e_z``, force balance
-``[(M^inf)^-1 + R_lub] W = F`` (paper eqs. A6–A8) multiplied by ``M^inf`` reads
+``[(M^inf)^-1 + R_lub] W = F`` (paper eqs. A6–A8) is, with the far-field force
+``lambda = F - R_lub W``, the saddle-point system of Fiore & Swan (J. Fluid Mech. 878,
+544, 2019, eq. 2.16) ``M lambda = W``, ``lambda + R_lub W = F``.  Eliminating
+``lambda`` leaves the mobility form
 
     W + M^inf (R_lub W - F) = 0,
 
-a well-posed mobility form: no inverse of ``M^inf`` appears (Sierou & Brady 2001 solve
-the resistance form with nested iterations instead).  The mobile spheres carry the known
-force ``F_M = gravity e_z`` and an unknown ``W_M``; the fixed spheres a known
-``W_F = U_F - u`` and an unknown force ``F_F``.  The ``3N`` equations in the ``3N``
-unknowns ``(W_M, F_F)`` are solved by GMRES (Saad & Schultz 1986), preconditioned with
-the same equations at ``M^inf ~ m0 I``:
+no inverse of ``M^inf`` needed.  The mobile spheres carry the known force
+``F_M = gravity e_z`` and an unknown ``W_M``; the fixed spheres a known ``W_F = U_F - u``
+and an unknown force ``F_F``.  The equations in ``(W_M, F_F)`` are solved by GMRES (Saad &
+Schultz 1986) with the preconditioner of the same equations at an approximate mobility
+``M~`` and near field ``R~`` (Fiore & Swan 2019, sec. 3.2):
 
-    (I + m0 R_lub,MM) W_M = r_M,      F_F = R_lub,FM W_M - r_F / m0,
+* mobile rows, ``M~_MM = m0 I``: ``(I + m0 R~_MM) W_M = r_M``, i.e. one solve with the
+  sparse Cholesky factor of ``R~_MM + I / m0`` (:class:`~.near_field.NearFieldFactor`,
+  pairs pruned to ``prune``, ordering and symbolic factor reused while its pair list is);
+* fixed rows, ``M~_FF = M^inf_FF`` exactly: ``F_F = R_lub,FM W_M - (M_FF)^-1 r_F``, with
+  the dense Cholesky factor of the fixed spheres' own Ewald mobility (they never move:
+  built once per trajectory; ``fixed_block="self"`` takes ``m0 I`` there instead).
 
-one sparse LU factorization (SuperLU) per solve.  The preconditioned operator is the
-identity plus ``M^inf / m0 - I`` on the range of ``R_lub``, whose eigenvalues stay
-``O(1)`` however close the spheres are, so the iteration count does not grow with the
-lubrication stiffness (``1 / min_gap``).  The stiff modes of ``R_lub`` are the relative
-motions of nearly touching pairs, on which the RPY far field has the mobility
-``1 - m(2)``: 0.375 along and 0.5625 across the line of centres; ``m0 = 0.5`` sits between
-them (on the N = 1000 bed of ``benchmarks/bench_matrix_free.py``, GMRES iterations to
-1e-6: 43 at ``m0 = 1``, 34 at 0.6, 38 at 0.5, 37 at 0.4 — flat around the choice).
-
-The result is the dense path's answer to within the spectral Ewald accuracy ``tol`` and
-the GMRES tolerance (``tests/test_matrix_free.py``; cost against ``N`` and the dense
-path in ``benchmarks/bench_matrix_free.py``).
+The stiff modes of ``R_lub`` (relative motion of nearly touching pairs, mobility
+``1 - m(2)``: 0.375 along and 0.5625 across the line of centres) are inverted exactly at
+``M ~ m0 I``, ``m0 = 0.5``, so the iteration count does not grow with ``1 / min_gap``; the
+fixed layer (a distributor), whose collective modes have a mobility growing with the cell,
+is inverted exactly.  What is left for GMRES is the far-field coupling, bounded and smooth.
+Iterations against ``N`` and the volume fraction: ``benchmarks/bench_matrix_free.py``.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from .fast_ewald import FastEwaldMobility
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_sparse
-from .spectral_ewald import SpectralEwaldMobility
+from .near_field import DEFAULT_PRUNE, NearFieldFactor
+from .pairs import VerletPairs
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
+
+FIXED_BLOCKS = ("dense", "self")
+#: Largest number of fixed-sphere unknowns whose dense mobility the preconditioner factors
+#: (5000: a 200 MB matrix, factored once per trajectory); above it ``m0 I`` is used.
+FIXED_DENSE_MAX = 5000
+
+
+def _rows(mask, nc):
+    return (np.flatnonzero(mask)[:, None] * nc + np.arange(nc)).ravel()
+
+
+class MatrixFreeSolver:
+    """Matrix-free terminal velocities along a trajectory (one cell, one set of knobs).
+
+    Parameters
+    ----------
+    cell : array_like, shape (3,)
+        Periodic lengths [a].
+    components : tuple of int
+        ``(0, 1, 2)`` or ``(0, 2)`` (planar scenes).
+    tol : float
+        Ewald accuracy of the ``M^inf`` products (and of ``M_FF``) [1/(6 pi mu a)].
+    n : int
+        Number of spheres (balances the Ewald splitting).
+    lubrication : bool
+        Include ``R_lub``.
+    lub_cutoff, min_gap : float
+        Lubrication range and smallest gap [a] (:mod:`.lubrication`).
+    backend : str
+        NUFFT backend of the far field (:mod:`.nufft`).
+    prune : float
+        Range [a] of the preconditioner's near field.
+    self_mobility : float
+        ``m0`` [1/(6 pi mu a)].
+    factor_method : "auto" | "cholmod" | "splu"
+        Sparse factorization of the preconditioner (:class:`~.near_field.NearFieldFactor`).
+    fixed_block : "dense" | "self"
+        The preconditioner's mobility of the fixed spheres: their dense ``M^inf_FF`` (up to
+        :data:`FIXED_DENSE_MAX` unknowns) or ``m0 I``.
+    gmres_tol : float
+        Relative residual ``||b - A x|| / ||b||`` of GMRES.
+    restart, maxiter : int
+        GMRES restart length and number of restart cycles.
+    pair_skin : float
+        Verlet skin [a] of the lubrication and preconditioner pair lists.
+    """
+
+    def __init__(self, cell, *, components=(0, 1, 2), tol=1e-6, n=1000, lubrication=True,
+                 lub_cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP, backend="auto",
+                 prune=DEFAULT_PRUNE, self_mobility=0.5, factor_method="auto",
+                 fixed_block="dense", gmres_tol=1e-8, restart=60, maxiter=20, pair_skin=0.5,
+                 nthreads=1):
+        cell = check_cell(cell)
+        if cell is None:
+            raise ValueError("the matrix-free solve needs a periodic cell (spectral Ewald)")
+        if not (0 < gmres_tol < 1):
+            raise ValueError(f"gmres_tol must be in (0, 1), got {gmres_tol!r}")
+        if fixed_block not in FIXED_BLOCKS:
+            raise ValueError(f"fixed_block must be one of {FIXED_BLOCKS}, got {fixed_block!r}")
+        if not self_mobility > 0:
+            raise ValueError(f"self_mobility must be positive, got {self_mobility!r}")
+        self.cell = cell
+        self.components = tuple(components)
+        self.nc = len(self.components)
+        self.tol = float(tol)
+        self.lubrication = bool(lubrication)
+        self.lub_cutoff, self.min_gap = float(lub_cutoff), float(min_gap)
+        self.m0 = float(self_mobility)
+        self.fixed_block = fixed_block
+        self.gmres_tol, self.restart, self.maxiter = float(gmres_tol), int(restart), int(maxiter)
+        self.operator = FastEwaldMobility(cell, tol, components=self.components, backend=backend,
+                                          n=n, nthreads=nthreads)
+        self.lub_pairs = VerletPairs(self.lub_cutoff, pair_skin)
+        self.near_field = NearFieldFactor(prune, 1.0 / self.m0, min_gap=self.min_gap,
+                                          components=self.components, method=factor_method,
+                                          skin=pair_skin)
+        self._ff = self._ff_key = None
+
+    def _lubrication(self, pos, overlap_tol):
+        n = pos.shape[0] * self.nc
+        if not self.lubrication:
+            from scipy.sparse import csr_matrix
+
+            if overlap_tol is not None:
+                check_overlaps(pos, self.cell, overlap_tol)
+            return csr_matrix((n, n))
+        return lubrication_sparse(pos, self.cell, cutoff=self.lub_cutoff, min_gap=self.min_gap,
+                                  components=self.components, overlap_tol=overlap_tol,
+                                  pairs=self.lub_pairs)
+
+    def _fixed_solver(self, pos, fixed):
+        """``r_F -> (M~_FF)^-1 r_F`` for the fixed spheres (dense factor, cached)."""
+        nf = int(fixed.sum()) * self.nc
+        if self.fixed_block == "self" or nf > FIXED_DENSE_MAX:
+            return lambda r: r / self.m0
+        from scipy.linalg import cho_factor, cho_solve
+
+        from .ewald import periodic_mobility
+
+        pf = np.ascontiguousarray(pos[fixed])
+        key = (pf.tobytes(), self.tol)
+        if self._ff_key != key:
+            m = periodic_mobility(pf, self.cell, tol=self.tol, components=self.components)
+            self._ff = cho_factor(m, lower=True, check_finite=False)
+            self._ff_key = key
+        return lambda r: cho_solve(self._ff, r, check_finite=False)
+
+    def solve(self, positions, fixed, *, flow=0.0, gravity=-1.0, fixed_velocity=None,
+              overlap_tol=DEFAULT_OVERLAP_TOL, x0=None):
+        """Terminal velocities at ``positions``; see :func:`matrix_free_terminal_velocities`."""
+        pos = check_positions(positions)
+        n, nc = pos.shape[0], self.nc
+        fixed = np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).reshape(n)
+        mob = ~fixed
+        if not mob.any():
+            raise ValueError("all spheres are fixed: there is nothing to move")
+        if not (np.isfinite(flow) and np.isfinite(gravity)):
+            raise ValueError(f"flow and gravity must be finite, got {flow!r}, {gravity!r}")
+        lub = self._lubrication(pos, overlap_tol).tocsr()
+        self.operator.matvec(pos, np.zeros((n, nc)))  # binds the positions (pairs, points)
+        rows_m, rows_f = _rows(mob, nc), _rows(fixed, nc)
+        nm = rows_m.size
+        zc = self.components.index(2)
+        op = self.operator
+
+        def residual(w, f):
+            """``W + M (R_lub W - F)`` for full ``(nc N,)`` vectors."""
+            return w + op.apply((lub @ w - f).reshape(n, nc)).ravel()
+
+        order = np.concatenate([rows_m, rows_f])
+
+        def apply(z):
+            w = np.zeros(nc * n)
+            f = np.zeros(nc * n)
+            w[rows_m] = z[:nm]
+            f[rows_f] = z[nm:]
+            return residual(w, f)[order]
+
+        w0 = np.zeros((n, nc))
+        if fixed.any():
+            uf = np.zeros((int(fixed.sum()), 3))
+            if fixed_velocity is not None:
+                uf[:] = np.asarray(fixed_velocity, float)
+            w0[fixed] = uf[:, list(self.components)]
+            w0[fixed, zc] -= flow
+        f0 = np.zeros((n, nc))
+        f0[mob, zc] = gravity
+        b = -residual(w0.ravel(), f0.ravel())[order]
+        z, its = self._gmres(apply, b, self._preconditioner(pos, fixed, lub, rows_m, rows_f),
+                             x0, n)
+        v = np.zeros((n, 3))
+        comps = list(self.components)
+        v[np.ix_(np.flatnonzero(mob), comps)] = z[:nm].reshape(-1, nc)
+        v[np.ix_(np.flatnonzero(fixed), comps)] = w0[fixed]
+        v[:, 2] += flow
+        if fixed.any() and fixed_velocity is not None:
+            v[fixed] = np.broadcast_to(np.asarray(fixed_velocity, float), v[fixed].shape)
+        its["fixed_forces"] = z[nm:].reshape(-1, nc)
+        its["lubrication_nonzeros"] = int(lub.nnz)
+        its["solution"] = z
+        return v, its
+
+    def _preconditioner(self, pos, fixed, lub, rows_m, rows_f):
+        nm = rows_m.size
+        mob = ~fixed
+        if self.lubrication:
+            self.near_field.factor(pos, self.cell, mob)
+            wsolve = lambda r: self.near_field.solve(r) / self.m0  # noqa: E731
+        else:
+            wsolve = lambda r: r  # noqa: E731
+        if not rows_f.size:
+            return wsolve
+        lub_fm = lub[rows_f][:, rows_m]
+        fsolve = self._fixed_solver(pos, fixed)
+
+        def precondition(r):
+            wm = wsolve(r[:nm])
+            return np.concatenate([wm, lub_fm @ wm - fsolve(r[nm:])])
+
+        return precondition
+
+    def _gmres(self, apply, b, precondition, x0, n):
+        from scipy.sparse.linalg import LinearOperator, gmres
+
+        size = b.size
+        count = [0]
+
+        def callback(_):
+            count[0] += 1
+
+        a_op = LinearOperator((size, size), matvec=apply, dtype=float)
+        m_op = LinearOperator((size, size), matvec=precondition, dtype=float)
+        if x0 is not None:
+            x0 = np.asarray(x0, float).ravel()
+            if x0.shape != (size,):
+                raise ValueError(f"x0 must have shape ({size},), got {x0.shape}")
+        z, info = gmres(a_op, b, x0=x0, M=m_op, rtol=self.gmres_tol, atol=0.0,
+                        restart=self.restart, maxiter=self.maxiter, callback=callback,
+                        callback_type="pr_norm")
+        # the true residual (GMRES monitors its preconditioned one): one more product
+        true_res = float(np.linalg.norm(b - apply(z)) / max(np.linalg.norm(b), 1e-300))
+        if info != 0 or true_res > 10 * self.gmres_tol:
+            raise RuntimeError(f"GMRES did not reach gmres_tol={self.gmres_tol:g} in "
+                               f"{count[0]} iterations (residual {true_res:.2e}); raise "
+                               "maxiter or loosen gmres_tol")
+        return z, dict(iterations=count[0], residual=true_res)
 
 
 def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity=-1.0,
                                     tol=1e-6, lub_cutoff=DEFAULT_CUTOFF,
                                     min_gap=DEFAULT_MIN_GAP, overlap_tol=DEFAULT_OVERLAP_TOL,
-                                    fixed_velocity=None, gmres_tol=1e-8, restart=60,
-                                    maxiter=20, operator=None, self_mobility=0.5,
-                                    lubrication=True, x0=None):
+                                    fixed_velocity=None, gmres_tol=1e-8, lubrication=True,
+                                    x0=None, planar=False, solver=None, **knobs):
     """Terminal velocities of eq. (2) with ``R = (M^inf)^-1 + R_lub``, matrix-free.
 
     Parameters
     ----------
     positions : array_like, shape (N, 3)
-        Sphere centres [a] in a periodic orthorhombic cell (3D scenes; planar scenes are
-        cheaper on the dense 2N path of :mod:`.resistance`).
+        Sphere centres [a] in a periodic orthorhombic cell.
     cell : array_like, shape (3,)
         Periodic lengths [a].
     fixed : array_like of bool, shape (N,) or None
@@ -68,37 +277,38 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
     gravity : float
         Gravity force along z on each mobile sphere [6 pi mu a U0].
     tol : float
-        Spectral Ewald accuracy of ``M^inf`` products.
+        Ewald accuracy of the ``M^inf`` products.
     lub_cutoff, min_gap, overlap_tol : float
         As for :class:`~.resistance.HydroSettings` [a] (``overlap_tol=None``: not checked).
     fixed_velocity : array_like, shape (3,) or (N_F, 3), optional
         Velocity of the fixed spheres [U0] (default 0).
     gmres_tol : float
-        Relative residual ``||b - A x|| / ||b||`` of the GMRES solve.
-    restart, maxiter : int
-        GMRES restart length and number of restart cycles.
-    operator : SpectralEwaldMobility, optional
-        An operator built for this cell and ``tol`` (reused along a trajectory).
-    self_mobility : float
-        ``m0`` of the preconditioner [1/(6 pi mu a)] (see the module docstring).
+        Relative residual of the GMRES solve.
     lubrication : bool
         Include ``R_lub`` (``False``: the far field only).
-    x0 : ndarray, shape (3N,), optional
+    x0 : ndarray, optional
         Starting guess of the unknowns ``(W_M, F_F)`` — ``info["solution"]`` of an earlier
         solve with the same fixed spheres (a warm start along a trajectory).
+    planar : bool
+        Solve the ``(x, z)`` problem of a planar scene (``2N`` unknowns, 2D transforms).
+    solver : MatrixFreeSolver, optional
+        A solver built for this cell and these knobs (reused along a trajectory); the
+        knobs above other than ``flow``, ``gravity``, ``fixed_velocity``,
+        ``overlap_tol`` and ``x0`` are then its own.
+    **knobs
+        Further :class:`MatrixFreeSolver` parameters (``backend``, ``prune``,
+        ``self_mobility``, ``factor_method``, ``fixed_block``, ``restart``, ``maxiter``).
 
     Returns
     -------
     velocities : ndarray, shape (N, 3)
-        ``V`` [U0]; fixed spheres carry their prescribed velocity.
+        ``V`` [U0]; fixed spheres carry their prescribed velocity (``V_y = 0`` if planar).
     info : dict
-        ``iterations`` (GMRES inner iterations), ``fixed_forces`` (``F_F = [R W]_F``,
-        shape ``(N_F, 3)`` [6 pi mu a U0]: the force the fixed spheres exert on the fluid,
-        i.e. the force their supports exert on them, minus the hydrodynamic force
-        ``HydroSolution.forces_at`` reports),
-        ``residual`` (the true relative residual ``||b - A x|| / ||b||``),
-        ``lubrication_nonzeros`` (stored entries of the sparse ``R_lub``) and ``solution``
-        (the unknowns ``(W_M, F_F)``, for ``x0``).
+        ``iterations`` (GMRES inner iterations), ``residual`` (the true relative
+        residual), ``fixed_forces`` (``F_F = [R W]_F``, shape ``(N_F, nc)``
+        [6 pi mu a U0]: the force the fixed spheres exert on the fluid, minus the
+        hydrodynamic force ``HydroSolution.forces_at`` reports), ``lubrication_nonzeros``
+        and ``solution`` (the unknowns, for ``x0``).
 
     Raises
     ------
@@ -108,110 +318,13 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
     from ..threads import kernel_threads, limit_threads
 
     pos = check_positions(positions)
-    with limit_threads(kernel_threads(3 * pos.shape[0])):
-        return _solve(pos, cell, fixed, flow, gravity, tol, lub_cutoff, min_gap, overlap_tol,
-                      fixed_velocity, gmres_tol, restart, maxiter, operator, self_mobility,
-                      lubrication, x0)
-
-
-def _solve(pos, cell, fixed, flow, gravity, tol, lub_cutoff, min_gap, overlap_tol,
-           fixed_velocity, gmres_tol, restart, maxiter, operator, self_mobility, lubrication,
-           x0):
-    from scipy.sparse import identity
-    from scipy.sparse.linalg import LinearOperator, gmres, splu
-
-    cell = check_cell(cell)
-    if cell is None:
-        raise ValueError("the matrix-free solve needs a periodic cell (spectral Ewald)")
-    n = pos.shape[0]
-    fixed = np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).reshape(n)
-    mob = ~fixed
-    if not mob.any():
-        raise ValueError("all spheres are fixed: there is nothing to move")
-    if not (np.isfinite(flow) and np.isfinite(gravity)):
-        raise ValueError(f"flow and gravity must be finite, got {flow!r}, {gravity!r}")
-    if not (0 < gmres_tol < 1):
-        raise ValueError(f"gmres_tol must be in (0, 1), got {gmres_tol!r}")
-    op = operator or SpectralEwaldMobility(cell, tol)
-    if lubrication:
-        lub = lubrication_sparse(pos, cell, cutoff=lub_cutoff, min_gap=min_gap,
-                                 overlap_tol=overlap_tol).tocsr()
-    else:
-        from scipy.sparse import csr_matrix
-
-        if overlap_tol is not None:
-            check_overlaps(pos, cell, overlap_tol)
-        lub = csr_matrix((3 * n, 3 * n))
-    rows_m = (np.flatnonzero(mob)[:, None] * 3 + np.arange(3)).ravel()
-    rows_f = (np.flatnonzero(fixed)[:, None] * 3 + np.arange(3)).ravel()
-    nm, nf = rows_m.size, rows_f.size
-
-    real_pairs = op.real_space_pairs(pos)  # the spheres stand still during the solve
-
-    def residual(w, f):
-        """``W + M (R_lub W - F)`` for full (3N,) vectors."""
-        g = lub @ w - f
-        return w + op.matvec(pos, g.reshape(n, 3), pairs=real_pairs).ravel()
-
-    def unpack(z):
-        w = np.zeros(3 * n)
-        f = np.zeros(3 * n)
-        w[rows_m] = z[:nm]
-        f[rows_f] = z[nm:]
-        return w, f
-
-    # the known parts: W_F = U_F - u on the fixed spheres, F_M = gravity on the mobile ones
-    w0 = np.zeros((n, 3))
-    if nf:
-        uf = np.zeros((nf // 3, 3))
-        if fixed_velocity is not None:
-            uf[:] = np.asarray(fixed_velocity, float)
-        w0[fixed] = uf
-        w0[fixed, 2] -= flow
-    f0 = np.zeros((n, 3))
-    f0[mob, 2] = gravity
-    rhs = -residual(w0.ravel(), f0.ravel())
-    order = np.concatenate([rows_m, rows_f])  # equation rows in the order of the unknowns
-
-    def apply(z):
-        w, f = unpack(z)
-        return residual(w, f)[order]
-
-    m0 = float(self_mobility)
-    lub_mm = lub[rows_m][:, rows_m]
-    lub_fm = lub[rows_f][:, rows_m]
-    lu = splu((identity(nm, format="csc") + m0 * lub_mm).tocsc())
-
-    def precondition(r):
-        wm = lu.solve(r[:nm])
-        ff = lub_fm @ wm - r[nm:] / m0
-        return np.concatenate([wm, ff])
-
-    count = [0]
-
-    def callback(_):
-        count[0] += 1
-
-    a_op = LinearOperator((3 * n, 3 * n), matvec=apply, dtype=float)
-    m_op = LinearOperator((3 * n, 3 * n), matvec=precondition, dtype=float)
-    if x0 is not None:
-        x0 = np.asarray(x0, float).ravel()
-        if x0.shape != (3 * n,):
-            raise ValueError(f"x0 must have shape ({3 * n},), got {x0.shape}")
-    z, info = gmres(a_op, rhs[order], x0=x0, M=m_op, rtol=gmres_tol, atol=0.0,
-                    restart=restart, maxiter=maxiter, callback=callback,
-                    callback_type="pr_norm")
-    # the true residual (GMRES monitors its preconditioned one): one more product
-    b = rhs[order]
-    true_res = float(np.linalg.norm(b - apply(z)) / max(np.linalg.norm(b), 1e-300))
-    if info != 0 or true_res > 10 * gmres_tol:
-        raise RuntimeError(f"GMRES did not reach gmres_tol={gmres_tol:g} in {count[0]} "
-                           f"iterations (residual {true_res:.2e}); raise maxiter or loosen "
-                           "gmres_tol")
-    v = np.zeros((n, 3))
-    v[mob] = z[:nm].reshape(-1, 3)
-    v[mob, 2] += flow
-    v[fixed] = w0[fixed]
-    v[fixed, 2] += flow
-    return v, dict(iterations=count[0], residual=true_res, fixed_forces=z[nm:].reshape(-1, 3),
-                   lubrication_nonzeros=int(lub.nnz), solution=z)
+    if solver is None:
+        solver = MatrixFreeSolver(cell, components=(0, 2) if planar else (0, 1, 2), tol=tol,
+                                  n=pos.shape[0], lubrication=lubrication,
+                                  lub_cutoff=lub_cutoff, min_gap=min_gap, gmres_tol=gmres_tol,
+                                  **knobs)
+    elif knobs:
+        raise TypeError(f"{sorted(knobs)} are the solver's own; build the solver with them")
+    with limit_threads(kernel_threads(len(solver.components) * pos.shape[0])):
+        return solver.solve(pos, fixed, flow=flow, gravity=gravity,
+                            fixed_velocity=fixed_velocity, overlap_tol=overlap_tol, x0=x0)

@@ -263,17 +263,31 @@ class VerletPairs:
         self._key = (None if cell is None else tuple(np.asarray(cell, float)), pos.shape)
         self.builds += 1
 
-    def __call__(self, positions, cell):
-        """``(i, j, r_vec)`` as :func:`pairs_within` returns for ``cutoff``."""
-        pos = np.ascontiguousarray(positions, dtype=float)
+    def _update(self, pos, cell):
         key = (None if cell is None else tuple(np.asarray(cell, float)), pos.shape)
         # the Euclidean displacement of each sphere (not its largest coordinate): two
         # spheres closing by less than the skin stay inside the candidate range
         if (self._ref is None or key != self._key
                 or max_displacement(pos, self._ref) > 0.5 * self.skin):
             self.rebuild_at(pos, cell)
+
+    def __call__(self, positions, cell):
+        """``(i, j, r_vec)`` as :func:`pairs_within` returns for ``cutoff``."""
+        pos = np.ascontiguousarray(positions, dtype=float)
+        self._update(pos, cell)
         ii, jj, shift = self._cand
         return _filter_candidates(pos, ii, jj, shift, self.cutoff * self.cutoff)
+
+    def candidates(self, positions, cell):
+        """Every candidate ``(i, j, r_vec)`` at the current positions, unfiltered.
+
+        The same list (order included) from one build to the next (:attr:`builds`): what a
+        sparse matrix with a fixed pattern needs.  Every pair closer than ``cutoff`` is in it.
+        """
+        pos = np.ascontiguousarray(positions, dtype=float)
+        self._update(pos, cell)
+        ii, jj, shift = self._cand
+        return ii, jj, pos[ii] - pos[jj] + shift
 
 
 @nb.njit(cache=True)

@@ -26,6 +26,7 @@ from .iterative import (PRECISIONS, cholesky_factor, cholesky_solve, mirror_uppe
                         preconditioned_cg)
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_matrix
 from .pairs import VerletPairs, max_displacement
+from .dense_limits import check_dense_fits
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
 PLANAR_TOL = 1e-12
@@ -217,6 +218,7 @@ def far_field_resistance(positions, cell, settings, comps):
 
     Inverted in ``settings.far_field_precision``; returned in double precision.
     """
+    check_dense_fits(len(comps) * len(positions))
     # the inversion reads the upper triangle only
     m = _mobility(positions, cell, settings.tol, settings.xi, comps, settings, upper_only=True)
     dtype = np.float32 if settings.far_field_precision == "single" else np.float64
@@ -496,11 +498,11 @@ class TerminalVelocitySolver:
       iterations is redone directly in double precision.
       ``"matrix_free"``: no dense matrix at all — spectral Ewald products of ``M^inf`` and
       a sparse ``R_lub`` in GMRES to the relative residual ``cg_tol``, warm-started from
-      the last solution (:mod:`~ase_fluidbed.hydro.matrix_free`; for large 3D beds, where
+      the last solution (:mod:`~ase_fluidbed.hydro.matrix_free`; for large beds, where
       the dense path's ``O(N^2)`` memory and ``O(N^3)`` time do not fit).  No far-field
       matrix exists, so ``refresh`` and the far-field knobs of the settings other than
-      ``tol`` are refused; the solve is always 3D (a planar scene gets ``V_y = 0``), the
-      lubrication pairs are searched afresh at every call, ``cg_maxiter`` does not apply
+      ``tol`` are refused; planar scenes are solved in ``(x, z)`` with 2D transforms,
+      the lubrication pairs come from the Verlet list, ``cg_maxiter`` does not apply
       (GMRES restarts every 60 iterations, at most 20 times) and a GMRES that does not
       converge raises ``RuntimeError`` (there is no dense fallback at the sizes this mode
       is for).  The solution carries no resistance matrix, so forces
@@ -528,6 +530,12 @@ class TerminalVelocitySolver:
         Skin [a] of the Verlet list of the lubrication pairs
         (:class:`~ase_fluidbed.hydro.pairs.VerletPairs`): the same pairs at every call, a
         pair search only when a sphere has moved ``pair_skin / 2``.
+    matrix_free_above : int or None
+        Solved unknowns (``nc N``) from which the ``"matrix_free"`` path is taken whatever
+        ``linear_solver`` says (periodic cells only; its far-field knobs then do not
+        apply); None: never (:data:`~ase_fluidbed.hydro.dense_limits.MATRIX_FREE_CROSSOVER`
+        is the measured crossover).  A dense solve whose matrices would not fit in the
+        available memory raises ``MemoryError`` naming the matrix-free path.
 
     Attributes
     ----------
@@ -536,7 +544,12 @@ class TerminalVelocitySolver:
     """
 
     def __init__(self, settings, refresh=0.0, *, linear_solver="direct", cg_tol=1e-8,
-                 cg_refactor=12, cg_maxiter=60, cg_preconditioner="single", pair_skin=0.5):
+                 cg_refactor=12, cg_maxiter=60, cg_preconditioner="single", pair_skin=0.5,
+                 matrix_free_above=None):
+        if matrix_free_above is not None and not int(matrix_free_above) >= 1:
+            raise ValueError(f"matrix_free_above must be None or a positive number of "
+                             f"unknowns, got {matrix_free_above!r}")
+        self.matrix_free_above = None if matrix_free_above is None else int(matrix_free_above)
         if not (np.isfinite(refresh) and refresh >= 0):
             raise ValueError(f"far-field refresh distance must be >= 0 [a], got {refresh!r}")
         if linear_solver not in LINEAR_SOLVERS:
@@ -597,6 +610,9 @@ class TerminalVelocitySolver:
             out["pairs_ref"] = self.lubrication_pairs.reference.copy()
         if self._x0 is not None:
             out["warm_start"] = self._x0.copy()
+        near = getattr(self._operator, "near_field", None)
+        if near is not None and near.pairs.reference is not None:
+            out["near_pairs_ref"] = near.pairs.reference.copy()
         return out
 
     def restore(self, state):
@@ -618,7 +634,10 @@ class TerminalVelocitySolver:
                                fixed_velocity=fixed_velocity, check=check)
 
     def _solve(self, positions, cell, fixed, *, flow, gravity, fixed_velocity, check):
-        if self.linear_solver == "matrix_free":
+        n_unknowns = len(_components(positions, self.settings.planar)) * len(positions)
+        large = (self.matrix_free_above is not None and cell is not None
+                 and n_unknowns >= self.matrix_free_above)
+        if self.linear_solver == "matrix_free" or large:
             return self._solve_matrix_free(positions, cell, fixed, flow=flow, gravity=gravity,
                                            fixed_velocity=fixed_velocity, check=check)
         overlap_tol = None
@@ -694,8 +713,7 @@ class TerminalVelocitySolver:
 
     def _solve_matrix_free(self, positions, cell, fixed, *, flow, gravity, fixed_velocity,
                            check):
-        from .matrix_free import matrix_free_terminal_velocities
-        from .spectral_ewald import SpectralEwaldMobility
+        from .matrix_free import MatrixFreeSolver
 
         positions = check_positions(positions) if check else positions
         cell = check_cell(cell) if check else cell
@@ -704,22 +722,35 @@ class TerminalVelocitySolver:
                              "field is a spectral Ewald sum)")
         n = positions.shape[0]
         fixed = np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).reshape(n)
-        key = (tuple(cell), self.settings.tol, n, np.packbits(fixed).tobytes())
-        if self._operator_key != key:  # another cell or problem: a new operator, no warm start
-            self._operator_key = key
-            self._operator = SpectralEwaldMobility(cell, self.settings.tol)
-            self._last_x = None
+        comps = _components(positions, self.settings.planar)
+        key = (tuple(cell), comps, n, np.packbits(fixed).tobytes())
         st = self.settings
-        v, info = matrix_free_terminal_velocities(
-            positions, cell, fixed, flow=flow, gravity=gravity, tol=st.tol,
-            lub_cutoff=st.lub_cutoff, min_gap=st.min_gap,
-            overlap_tol=st.overlap_tol if check else None, fixed_velocity=fixed_velocity,
-            gmres_tol=self.cg_tol, operator=self._operator, lubrication=st.lubrication,
-            x0=self._last_x)
+        if self._operator_key != key:  # another cell or problem: a new solver, no warm start
+            self._operator_key = key
+            self._operator = MatrixFreeSolver(
+                cell, components=comps, tol=st.tol, n=n, lubrication=st.lubrication,
+                lub_cutoff=st.lub_cutoff, min_gap=st.min_gap, gmres_tol=self.cg_tol,
+                pair_skin=self.lubrication_pairs.skin)
+            self._operator.lub_pairs = self.lubrication_pairs  # its state is checkpointed
+            self._last_x = None
+            warm = self._pending.pop("warm_start", None)
+            if warm is not None and warm.size == len(comps) * n:
+                self._last_x = warm.astype(float)
+        pairs_ref = self._pending.pop("pairs_ref", None)
+        if pairs_ref is not None and pairs_ref.shape == positions.shape:
+            self.lubrication_pairs.rebuild_at(pairs_ref.astype(float), cell)
+        near_ref = self._pending.pop("near_pairs_ref", None)
+        if near_ref is not None and near_ref.shape == positions.shape:
+            self._operator.near_field.pairs.rebuild_at(near_ref.astype(float), cell)
+        self._x0 = self._last_x
+        v, info = self._operator.solve(positions, fixed, flow=flow, gravity=gravity,
+                                       fixed_velocity=fixed_velocity,
+                                       overlap_tol=st.overlap_tol if check else None,
+                                       x0=self._last_x)
         self._last_x = info["solution"]
         self.solves += 1
         self.cg_iterations += info["iterations"]
-        return HydroSolution(v, (0, 1, 2), None, fixed, float(flow))
+        return HydroSolution(v, comps, None, fixed, float(flow))
 
     def _factorize(self, system, precision="double"):
         self.factorizations += 1

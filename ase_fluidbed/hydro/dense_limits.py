@@ -1,0 +1,62 @@
+"""When the dense solve stops paying (or fitting): the switch to the matrix-free path.
+
+The dense path (:mod:`.resistance`) holds ``(nc N)^2`` doubles per matrix — ``M^inf``, its
+inverse, ``R`` and the Cholesky factor of ``R_MM`` at the peak, ~7 GB each at ``N = 10^4``
+in 3D — and costs ``O((nc N)^3)``; the matrix-free path (:mod:`.matrix_free`) costs
+``O(N log N)`` per GMRES iteration.
+"""
+from __future__ import annotations
+
+import os
+
+MATRIX_FREE_CROSSOVER = 6000
+"""Solved unknowns ``nc N`` (3N in 3D, 2N planar) from which
+:class:`~.resistance.TerminalVelocitySolver` takes the matrix-free path by itself.
+
+Provisional: the dense step costs 0.9 s at 3D N = 1000 and 6.4 s at N = 2000 on the
+reference machine (``benchmarks/results/bench_scaling.json``), the matrix-free one was not
+yet timed on a quiet machine with the fast Ewald product.  Set it from
+``python benchmarks/bench_scaling.py --matrix-free`` on a quiet machine (the smallest
+size where ``step_matrix_free_s < step_direct_s``)."""
+
+DENSE_PEAK_MATRICES = 4
+"""Dense ``(nc N)^2`` float64 matrices alive at once in a dense solve (``M^inf`` while it is
+inverted, its inverse, ``R``, the factor's copy)."""
+
+
+def dense_bytes(n_unknowns):
+    """Peak memory [bytes] of a dense solve with ``n_unknowns`` generalized velocities."""
+    return DENSE_PEAK_MATRICES * 8 * int(n_unknowns) ** 2
+
+
+def available_memory():
+    """Memory [bytes] the system can give this process now (``MemAvailable``), or None."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_dense_fits(n_unknowns):
+    """Refuse a dense solve whose matrices would not fit in the available memory.
+
+    Raises
+    ------
+    MemoryError
+        Naming the memory needed and the matrix-free alternative.
+    """
+    need = dense_bytes(n_unknowns)
+    have = available_memory()
+    if have is not None and need > have:
+        raise MemoryError(
+            f"the dense solve needs ~{need / 2 ** 30:.1f} GiB for its "
+            f"matrices ({DENSE_PEAK_MATRICES} of {n_unknowns} x {n_unknowns}), only "
+            f"{have / 2 ** 30:.1f} GiB are available; use linear_solver='matrix_free' "
+            "(spectral Ewald products and sparse lubrication, no dense matrix)")
