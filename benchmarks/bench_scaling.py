@@ -18,10 +18,17 @@ Every time is also a ratio to one 798 x 798 Cholesky timed in the same run, and 
 growth exponent between the two largest sizes is printed.  The dense direct path grows
 like ``N^3`` in ``far_inverse`` and ``factor_solve``.  ``pme_matvec`` is the matrix-free
 spectral Ewald product ``M^inf f`` (:mod:`ase_fluidbed.hydro.spectral_ewald`, ``O(N log N)``,
-its error against the dense Ewald matrix reported); for ``--pme-sizes`` only that product
-and the matrix-free far-field solve (no lubrication) are timed.
+its error against the dense Ewald matrix reported); ``fast_matvec`` the fast product of
+:mod:`ase_fluidbed.hydro.fast_ewald` (real-space pairs + NUFFT, 3D and planar, error
+reported); with ``--matrix-free``, ``matrix_free_step`` is one full matrix-free solve of
+the model (:class:`~ase_fluidbed.hydro.matrix_free.MatrixFreeSolver`, set-up included,
+GMRES iterations reported) and ``step_matrix_free_s`` the step it makes with the
+collisions: the smallest N where it beats ``step_direct_s`` is
+``hydro.dense_limits.MATRIX_FREE_CROSSOVER`` (in unknowns).  For ``--pme-sizes`` only the
+products and the matrix-free solves are timed (no dense matrix).
 
-Run: ``python benchmarks/bench_scaling.py [--sizes 266 1000 2000 4000]``.
+Run: ``python benchmarks/bench_scaling.py [--sizes 266 1000 2000 4000] [--matrix-free]``
+(on a quiet machine: ``--sizes 266 1000 2000 4000 --pme-sizes 8000 16000 --matrix-free``).
 Saves ``results/bench_scaling.json`` and ``results/bench_scaling.png``.
 """
 from __future__ import annotations
@@ -45,7 +52,7 @@ from ase_fluidbed.hydro.spectral_ewald import (SpectralEwaldMobility,  # noqa: E
                                                far_field_terminal_velocities)
 
 PARTS = ("far_field", "far_inverse", "lubrication", "factor_solve", "cg_solve", "collisions",
-         "pme_matvec", "dense_matvec")
+         "pme_matvec", "dense_matvec", "fast_matvec", "matrix_free_step")
 
 
 def random_bed(n, phi=0.3, seed=0):
@@ -88,14 +95,35 @@ def paper_scene():
     return atoms.positions.copy(), np.diag(atoms.cell[:]).copy(), fixed_mask(atoms)
 
 
-def time_parts(pos, cell, fixed, chol, tol=1e-6, repeat=3):
+def time_matrix_free(pos, cell, fixed, comps, tol, t, out, dense=None):
+    """The fast product (and its error against ``dense``) and one matrix-free solve."""
+    from ase_fluidbed.hydro.fast_ewald import FastEwaldMobility
+    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver
+
+    op = FastEwaldMobility(cell, tol, components=comps, n=len(pos))
+    op.bind(pos)
+    f = np.random.default_rng(1).standard_normal((len(pos), len(comps)))
+    t["fast_matvec"] = median_time(lambda: op.apply(f), 3)
+    out["fast_matvec_modes"] = list(op.params.modes)
+    if dense is not None:
+        ref = (dense @ f.ravel()).reshape(f.shape)
+        out["fast_matvec_error"] = float(np.abs(op.apply(f) - ref).max() / np.abs(ref).max())
+    if out.get("with_matrix_free"):
+        t0 = time.perf_counter()
+        solver = MatrixFreeSolver(cell, components=comps, tol=tol, n=len(pos), gmres_tol=1e-6)
+        _, info = solver.solve(pos, fixed, flow=0.3)
+        t["matrix_free_step"] = time.perf_counter() - t0
+        out["matrix_free_iterations"] = info["iterations"]
+
+
+def time_parts(pos, cell, fixed, chol, tol=1e-6, repeat=3, matrix_free=False):
     from ase_fluidbed.threads import kernel_threads, limit_threads
 
     settings = HydroSettings(tol=tol)
     comps = _components(pos, "auto")
     n_unk = len(comps) * len(pos)
     out = dict(n=len(pos), unknowns=n_unk, planar=len(comps) == 2,
-               threads=kernel_threads(n_unk))
+               threads=kernel_threads(n_unk), with_matrix_free=matrix_free)
     with limit_threads(kernel_threads(n_unk)):
         t = {}
         m = None
@@ -148,11 +176,14 @@ def time_parts(pos, cell, fixed, chol, tol=1e-6, repeat=3):
             out["pme_matvec_error"] = float(np.abs(op.matvec(pos, f) - dense).max()
                                             / np.abs(dense).max())
             t["dense_matvec"] = median_time(lambda: m @ f.ravel(), repeat)
+        time_matrix_free(pos, cell, fixed, comps, tol, t, out, dense=m)
     out["seconds"] = t
     out["per_cholesky"] = {k: s / chol for k, s in t.items()}
     out["cg_iterations"] = its[-1]
     out["step_direct_s"] = t["far_field"] + t["far_inverse"] + t["lubrication"] \
         + t["factor_solve"] + t["collisions"]
+    if "matrix_free_step" in t:
+        out["step_matrix_free_s"] = t["matrix_free_step"] + t["collisions"]
     return out
 
 
@@ -162,6 +193,8 @@ def main():
     ap.add_argument("--sizes", type=int, nargs="+", default=[266, 1000, 2000, 4000])
     ap.add_argument("--pme-sizes", type=int, nargs="*", default=[8000, 16000],
                     help="sizes timed with the matrix-free far field only (no dense matrix)")
+    ap.add_argument("--matrix-free", action="store_true",
+                    help="also time one full matrix-free solve at every size")
     args = ap.parse_args()
     chol = cholesky_unit()
     print(f"one 798x798 Cholesky: {chol * 1e3:.2f} ms (median)")
@@ -170,7 +203,8 @@ def main():
     scenes += [(f"3D bed N = {n}", *random_bed(n)) for n in args.sizes]
     for name, pos, cell, fixed in scenes:
         t0 = time.perf_counter()
-        r = time_parts(pos, cell, fixed, chol, repeat=1 if len(pos) > 1500 else 3)
+        r = time_parts(pos, cell, fixed, chol, repeat=1 if len(pos) > 1500 else 3,
+                       matrix_free=args.matrix_free)
         r["name"] = name
         rows.append(r)
         parts = "  ".join(f"{k} {r['seconds'][k]:.3g}s ({r['per_cholesky'][k]:.3g})"
@@ -188,9 +222,12 @@ def main():
             t0 = time.perf_counter()
             _, its = far_field_terminal_velocities(pos, cell, fixed, flow=0.3, operator=op)
             ts = time.perf_counter() - t0
+        extra, tt = dict(with_matrix_free=args.matrix_free), {}
+        time_matrix_free(pos, cell, fixed, (0, 1, 2), 1e-6, tt, extra)
         pme_rows.append(dict(n=n, grid=list(op.params.grid), pme_matvec_s=tm,
                              far_field_solve_s=ts, far_field_solve_iterations=its,
-                             pme_matvec_per_cholesky=tm / chol))
+                             pme_matvec_per_cholesky=tm / chol, **extra,
+                             **{k + "_s": v for k, v in tt.items()}))
         print(f"PME N = {n}: matvec {tm:.3g} s ({tm / chol:.3g} Cholesky), grid "
               f"{op.params.grid}; matrix-free far-field solve {ts:.3g} s ({its} CG its)",
               flush=True)

@@ -195,3 +195,157 @@ def test_matrix_free_dynamics_through_ase():
         runs["matrix_free"].get_forces()
     with pytest.raises(ValueError, match="cannot apply"):
         StokesianCalculator(linear_solver="matrix_free", far_field_refresh=0.1)
+
+
+def _planar_spheres(rng, n, cell, close_pairs=4, gap=1e-4):
+    """Random spheres at one y (close_pairs of them at gap ``gap`` from another)."""
+    pos = []
+    while len(pos) < n - close_pairs:
+        p = np.array([rng.uniform(0, cell[0]), 1.0, rng.uniform(0, cell[2])])
+        d = np.asarray(pos) - p if pos else np.zeros((0, 3))
+        d -= cell * np.rint(d / cell)
+        if not len(pos) or np.einsum("ij,ij->i", d, d).min() > 2.05 ** 2:
+            pos.append(p)
+    while len(pos) < n:
+        k = int(rng.integers(len(pos)))
+        a = rng.uniform(0, 2 * np.pi)
+        p = pos[k] + (2.0 + gap) * np.array([np.cos(a), 0.0, np.sin(a)])
+        d = np.asarray(pos) - p
+        d -= cell * np.rint(d / cell)
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+        dist[k] = 9.0
+        if dist.min() > 2.05:
+            pos.append(p)
+    return np.array(pos)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_a_few_hundred_spheres_within_1e4_of_the_dense_solve(planar):
+    # the issue's accuracy requirement: the same Ewald tolerance on both paths, lubrication
+    # on, nearly touching pairs, a fixed layer; 1e-4 of max |V| (measured: ~1e-6)
+    rng = np.random.default_rng(8)
+    if planar:
+        cell = np.array([61.3, 2.0, 29.7])
+        pos = _planar_spheres(rng, 200, cell)
+    else:
+        cell = np.array([15.1, 14.3, 16.2])
+        pos = _suspension(rng, 200, cell=cell, close_pairs=6)
+    fixed = np.zeros(len(pos), bool)
+    fixed[np.argsort(pos[:, 2])[:8]] = True
+    knobs = dict(lub_cutoff=4.0, min_gap=1e-5)
+    dense = solve_terminal_velocities(pos, cell, fixed, HydroSettings(
+        tol=1e-6, planar=planar, far_field="ewald", **knobs), flow=0.3).terminal_velocities
+    v, info = matrix_free_terminal_velocities(pos, cell, fixed, flow=0.3, tol=1e-6,
+                                              gmres_tol=1e-8, planar=planar, **knobs)
+    mob = ~fixed
+    assert np.abs(v[mob] - dense[mob]).max() < 1e-4 * np.abs(dense[mob]).max()
+    if planar:
+        assert np.all(v[:, 1] == 0.0)
+    assert info["iterations"] < 60
+
+
+def test_planar_matrix_free_equals_the_dense_planar_solve_tightly():
+    rng = np.random.default_rng(9)
+    cell = np.array([23.1, 2.0, 17.9])
+    pos = _planar_spheres(rng, 40, cell, close_pairs=3, gap=1e-5)
+    fixed = np.zeros(len(pos), bool)
+    fixed[np.argsort(pos[:, 2])[:4]] = True
+    st = HydroSettings(tol=1e-10, lub_cutoff=4.0, min_gap=1e-6, far_field="ewald")
+    dense = solve_terminal_velocities(pos, cell, fixed, st, flow=0.2)
+    v, info = matrix_free_terminal_velocities(pos, cell, fixed, flow=0.2, tol=1e-9,
+                                              min_gap=1e-6, gmres_tol=1e-11, planar=True)
+    ref = dense.terminal_velocities
+    mob = ~fixed
+    assert np.abs(v[mob] - ref[mob]).max() < 1e-6 * np.abs(ref[mob]).max()
+    held = dense.forces_at(ref)[fixed][:, [0, 2]]
+    np.testing.assert_allclose(info["fixed_forces"], -held, rtol=0,
+                               atol=1e-6 * np.abs(held).max())
+
+
+def test_preconditioner_factor_methods_agree_and_reuse_the_ordering():
+    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver
+    from ase_fluidbed.hydro.near_field import cholmod_available
+
+    rng = np.random.default_rng(10)
+    pos = _suspension(rng, 36, close_pairs=4, gap=1e-4)
+    fixed = np.zeros(len(pos), bool)
+    fixed[:3] = True
+    out = {}
+    for method in (["cholmod"] if cholmod_available() else []) + ["splu"]:
+        s = MatrixFreeSolver(CELL, tol=1e-8, n=len(pos), gmres_tol=1e-10, factor_method=method)
+        v1, i1 = s.solve(pos, fixed, flow=0.1)
+        moved = pos + 1e-4 * rng.standard_normal(pos.shape)  # the pair lists stay valid
+        v2, _ = s.solve(moved, fixed, flow=0.1)
+        out[method] = v1, i1["iterations"]
+        assert s.near_field.factorizations == 2
+        if method == "cholmod":  # one ordering and symbolic factor for both solves
+            assert s.near_field.analyses == 1
+    if len(out) == 2:
+        np.testing.assert_allclose(out["cholmod"][0], out["splu"][0], rtol=0, atol=1e-8)
+        assert abs(out["cholmod"][1] - out["splu"][1]) <= 1
+
+
+def test_exact_fixed_block_keeps_iterations_low():
+    # a fixed layer spanning the cell: its collective modes are what m0 I gets wrong
+    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver
+
+    rng = np.random.default_rng(14)
+    cell = np.array([16.0, 16.0, 16.0])
+    pos = _suspension(rng, 120, cell=cell, close_pairs=0)
+    fixed = np.zeros(len(pos), bool)
+    fixed[np.argsort(pos[:, 2])[:20]] = True
+    its = {}
+    for block in ("dense", "self"):
+        s = MatrixFreeSolver(cell, tol=1e-6, n=len(pos), gmres_tol=1e-8, fixed_block=block)
+        its[block] = s.solve(pos, fixed, flow=0.3)[1]["iterations"]
+    assert its["dense"] < its["self"], its
+
+
+def test_solver_switches_to_matrix_free_above_the_crossover_and_refuses_huge_dense(
+        monkeypatch):
+    from ase_fluidbed.hydro import TerminalVelocitySolver, dense_limits
+
+    rng = np.random.default_rng(15)
+    pos = _suspension(rng, 30, close_pairs=1)
+    fixed = np.zeros(len(pos), bool)
+    fixed[:2] = True
+    st = HydroSettings(tol=1e-8, planar=False)
+    auto = TerminalVelocitySolver(st, linear_solver="direct", cg_tol=1e-10,
+                                  matrix_free_above=90)
+    dense = TerminalVelocitySolver(st, linear_solver="direct")
+    a = auto.solve(pos, CELL, fixed, flow=0.2)
+    d = dense.solve(pos, CELL, fixed, flow=0.2)
+    assert a.resistance is None and d.resistance is not None  # 90 unknowns: matrix-free
+    mob = ~fixed
+    np.testing.assert_allclose(a.terminal_velocities, d.terminal_velocities, rtol=0,
+                               atol=1e-6 * np.abs(d.terminal_velocities[mob]).max())
+    monkeypatch.setattr(dense_limits, "available_memory", lambda: 10 ** 5)
+    with pytest.raises(MemoryError, match="linear_solver='matrix_free'"):
+        dense.solve(pos, CELL, fixed, flow=0.2)
+    auto.solve(pos, CELL, fixed, flow=0.2)  # the matrix-free path needs no dense matrix
+
+
+def test_planar_bed_through_the_calculator_matches_the_dense_one():
+    from ase import Atoms
+    from ase.constraints import FixAtoms
+
+    from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
+
+    rng = np.random.default_rng(16)
+    cell = np.array([21.0, 2.0, 24.0])
+    pos = _planar_spheres(rng, 30, cell, close_pairs=2, gap=1e-3)
+    bottom = np.argsort(pos[:, 2])[:3]
+    runs = {}
+    for solver in ("direct", "matrix_free"):
+        atoms = Atoms(f"Ar{len(pos)}", positions=pos, cell=cell, pbc=True)
+        atoms.set_constraint(FixAtoms(indices=bottom))
+        atoms.calc = StokesianCalculator(flow=0.2, tol=1e-9, linear_solver=solver,
+                                         cg_tol=1e-11, far_field_refresh=0.0,
+                                         far_field_precision="double",
+                                         far_field="ewald" if solver == "direct" else "auto")
+        EffectiveStokesDynamics(atoms, timestep=0.05, stokes=1.0).run(3)
+        runs[solver] = atoms
+        assert np.all(atoms.positions[:, 1] == 1.0)  # stays planar
+    assert runs["matrix_free"].calc.solution.components == (0, 2)
+    np.testing.assert_allclose(runs["matrix_free"].positions, runs["direct"].positions,
+                               rtol=0, atol=1e-7)

@@ -7,19 +7,22 @@ Entry points (units: radius ``a = 1``, mobility ``1/(6 pi mu a)``, resistance
 * :func:`two_body_resistance` — Jeffrey & Onishi (1984) ``X11A, X12A, Y11A, Y12A``;
 * :func:`resistance_matrix` — ``R = (M^inf)^-1 + R_lub``;
 * :func:`terminal_velocities` — ``V`` of the paper's eq. (2);
-* :func:`matrix_free_terminal_velocities` — the same ``V`` for large 3D beds without dense
-  matrices (spectral Ewald products, sparse ``R_lub``, GMRES).
+* :func:`matrix_free_terminal_velocities` / :class:`MatrixFreeSolver` — the same ``V`` for
+  large beds (3D or planar) without dense matrices (fast Ewald products with NUFFTs,
+  sparse ``R_lub``, GMRES preconditioned by the sparse near-field Cholesky factor);
+* :class:`FastEwaldMobility` — ``u = M^inf f`` matrix-free (real-space pairs + NUFFT).
 """
 from .ewald import EwaldParameters, ewald_parameters, free_space_mobility, periodic_mobility
 from .lubrication import lubrication_matrix, lubrication_sparse
-from .matrix_free import matrix_free_terminal_velocities
+from .fast_ewald import FastEwaldMobility
+from .matrix_free import MatrixFreeSolver, matrix_free_terminal_velocities
 from .resistance import (HydroSettings, HydroSolution, is_planar, mobility_matrix,
                          resistance_matrix, solve_terminal_velocities, terminal_velocities,
                          TerminalVelocitySolver)
 from .two_body import two_body_resistance, two_body_rigid_sums
 
 __all__ = [
-    "EwaldParameters", "HydroSettings", "HydroSolution", "ewald_parameters",
+    "EwaldParameters", "FastEwaldMobility", "HydroSettings", "MatrixFreeSolver", "HydroSolution", "ewald_parameters",
     "free_space_mobility", "is_planar", "lubrication_matrix", "lubrication_sparse",
     "matrix_free_terminal_velocities", "mobility_matrix",
     "periodic_mobility", "resistance_matrix", "solve_terminal_velocities",

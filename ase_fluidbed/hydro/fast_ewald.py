@@ -54,7 +54,7 @@ MODE_COST_PER_PAIR = {"finufft": 3.0, "ducc0": 3.0, "gaussian": 1.5}
 
 #: NUFFT tolerance relative to the Ewald tolerance (the reciprocal part is a fraction
 #: of the product, and finufft/ducc0 errors are relative to the l1 norm of the strengths).
-NUFFT_EPS_FACTOR = 1.0
+NUFFT_EPS_FACTOR = 0.1
 
 
 @dataclass(frozen=True)

@@ -122,9 +122,9 @@ class MatrixFreeSolver:
         self.operator = FastEwaldMobility(cell, tol, components=self.components, backend=backend,
                                           n=n, nthreads=nthreads)
         self.lub_pairs = VerletPairs(self.lub_cutoff, pair_skin)
-        self.near_field = NearFieldFactor(prune, 1.0 / self.m0, min_gap=self.min_gap,
-                                          components=self.components, method=factor_method,
-                                          skin=pair_skin)
+        self.near_field = NearFieldFactor(min(prune, self.lub_cutoff), 1.0 / self.m0,
+                                          min_gap=self.min_gap, components=self.components,
+                                          method=factor_method, skin=pair_skin)
         self._ff = self._ff_key = None
 
     def _lubrication(self, pos, overlap_tol):
