@@ -48,6 +48,7 @@ def dense_bed(n, phi, seed=0, jitter=0.12):
     rng = np.random.default_rng(seed)
     cells = int(np.ceil((n / 4) ** (1 / 3)))
     c = (4 * (4.0 / 3.0) * np.pi / phi) ** (1 / 3)
+    jitter = min(jitter, 0.9 * (c / np.sqrt(2) - 2.0) / (2 * np.sqrt(3)))
     if c / np.sqrt(2) < 2.0 + 2 * jitter * np.sqrt(3):
         raise ValueError(f"phi = {phi} is too dense for the jittered lattice")
     basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
@@ -75,10 +76,10 @@ def run_one(n, phi, args, chol):
     t0 = time.perf_counter()
     solver = MatrixFreeSolver(cell, components=comps, tol=args.tol, n=n, backend=args.backend,
                               gmres_tol=args.gmres_tol, prune=args.prune,
-                              fixed_block=args.fixed_block, **KNOBS)
+                              fixed_block=args.fixed_block, long_wave=args.long_wave, **KNOBS)
     v, info = solver.solve(pos, fixed, flow=FLOW)
     t_mf = time.perf_counter() - t0
-    row = dict(n=n, phi=phi, grid=list(solver.operator.params.modes),
+    row = dict(n=n, phi=phi, long_wave=args.long_wave, grid=list(solver.operator.params.modes),
                r_cut=solver.operator.params.r_cut, matrix_free_s=t_mf,
                matrix_free_per_cholesky=t_mf / chol, gmres_iterations=info["iterations"],
                gmres_residual=info["residual"], lubrication_nonzeros=info["lubrication_nonzeros"],
@@ -107,6 +108,8 @@ def main():
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--prune", type=float, default=2.5)
     ap.add_argument("--fixed-block", default="dense", choices=("dense", "self"))
+    ap.add_argument("--long-wave", type=float, default=0.5,
+                    help="wavenumber [1/a] of the preconditioner's long-wave correction")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     chol = cholesky_unit()

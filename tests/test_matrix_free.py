@@ -285,20 +285,55 @@ def test_preconditioner_factor_methods_agree_and_reuse_the_ordering():
         assert abs(out["cholmod"][1] - out["splu"][1]) <= 1
 
 
-def test_exact_fixed_block_keeps_iterations_low():
-    # a fixed layer spanning the cell: its collective modes are what m0 I gets wrong
-    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver
+@pytest.mark.parametrize("planar", [False, True])
+def test_long_wave_basis_is_the_small_k_reciprocal_sum(planar):
+    # brute force over all +-k (and k_y for the planar multiplier): a lost factor 2 of the
+    # half space, a dropped polarization or k_y term would show
+    from ase_fluidbed.hydro.ewald import reciprocal_weight
+    from ase_fluidbed.hydro.matrix_free import long_wave_basis
 
-    rng = np.random.default_rng(14)
-    cell = np.array([16.0, 16.0, 16.0])
-    pos = _suspension(rng, 120, cell=cell, close_pairs=0)
+    rng = np.random.default_rng(17)
+    cell = np.array([23.1, 2.0, 17.9]) if planar else CELL
+    pos = rng.uniform(0, 1, (5, 3)) * cell
+    comps = [0, 2] if planar else [0, 1, 2]
+    if planar:
+        pos[:, 1] = 1.0
+    xi, k_max = 0.7, 1.3
+    u, c = long_wave_basis(pos, cell, xi, k_max, tuple(comps))
+    got = u @ c @ u.T
+    b = 2 * np.pi / cell
+    nmax = np.floor(np.array([k_max, 40.0 if planar else k_max, k_max]) / b).astype(int)
+    ref = np.zeros_like(got)
+    nc = len(comps)
+    for n0 in range(-nmax[0], nmax[0] + 1):
+        for n1 in range(-nmax[1], nmax[1] + 1):
+            for n2 in range(-nmax[2], nmax[2] + 1):
+                k = np.array([n0, n1, n2]) * b
+                k2 = k @ k
+                in_plane = k[[0, 2]] @ k[[0, 2]]
+                if k2 == 0 or (in_plane if planar else k2) >= k_max ** 2:
+                    continue
+                t = reciprocal_weight(k2, xi, float(np.prod(cell))) * (
+                    np.eye(3) - np.outer(k, k) / k2)[np.ix_(comps, comps)]
+                ph = np.cos((pos[:, None, :] - pos[None, :, :]) @ k)
+                ref += np.einsum("ij,ab->iajb", ph, t).reshape(ref.shape)
+    assert u.shape[1] > 0 and np.abs(ref).max() > 1e-3
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.abs(ref).max() + 1e-15)
+    assert nc * len(pos) == u.shape[0]
+
+
+def test_long_wave_correction_cuts_iterations_and_keeps_the_answer():
+    rng = np.random.default_rng(2)
+    pos = _suspension(rng, 36)
     fixed = np.zeros(len(pos), bool)
-    fixed[np.argsort(pos[:, 2])[:20]] = True
-    its = {}
-    for block in ("dense", "self"):
-        s = MatrixFreeSolver(cell, tol=1e-6, n=len(pos), gmres_tol=1e-8, fixed_block=block)
-        its[block] = s.solve(pos, fixed, flow=0.3)[1]["iterations"]
-    assert its["dense"] < its["self"], its
+    fixed[30:] = True
+    out = {}
+    for lw in (0.0, 1.5):
+        out[lw] = matrix_free_terminal_velocities(pos, CELL, fixed, flow=0.3, tol=1e-8,
+                                                  min_gap=1e-6, gmres_tol=1e-10, long_wave=lw)
+    np.testing.assert_allclose(out[1.5][0], out[0.0][0], rtol=0, atol=1e-8)
+    # measured 26 -> 17 (planar: 27 -> 13)
+    assert out[1.5][1]["iterations"] <= out[0.0][1]["iterations"] - 5, out
 
 
 def test_solver_switches_to_matrix_free_above_the_crossover_and_refuses_huge_dense(

@@ -26,19 +26,30 @@ and an unknown force ``F_F``.  The equations in ``(W_M, F_F)`` are solved by GMR
 Schultz 1986) with the preconditioner of the same equations at an approximate mobility
 ``M~`` and near field ``R~`` (Fiore & Swan 2019, sec. 3.2):
 
-* mobile rows, ``M~_MM = m0 I``: ``(I + m0 R~_MM) W_M = r_M``, i.e. one solve with the
-  sparse Cholesky factor of ``R~_MM + I / m0`` (:class:`~.near_field.NearFieldFactor`,
-  pairs pruned to ``prune``, ordering and symbolic factor reused while its pair list is);
-* fixed rows, ``M~_FF = M^inf_FF`` exactly: ``F_F = R_lub,FM W_M - (M_FF)^-1 r_F``, with
-  the dense Cholesky factor of the fixed spheres' own Ewald mobility (they never move:
-  built once per trajectory; ``fixed_block="self"`` takes ``m0 I`` there instead).
+* ``M~ = m0 I + U C U^T``: the self part plus the long-wave part of the reciprocal sum,
+  the modes ``|k| < long_wave`` (:func:`long_wave_basis`, rank at most
+  :data:`LONG_WAVE_MAX_RANK`).  The long-wave modes of ``M^inf`` have mobilities
+  ``~ 1 + 4.5 phi / (k a)^2`` (3D; larger still in a planar layer) that grow like the cell
+  side squared; ``R_lub`` does not annihilate a rigid translation of a pair (the two-body
+  remainder ``X11 + X12`` is small but nonzero), so without them ``M R_lub`` has large
+  eigenvalues on smooth fields and the iterations grow with ``N``;
+* ``R~``: in the ``m0`` term the near field pruned to ``prune`` (a sparse Cholesky factor
+  of ``R~_MM + I / m0``, :class:`~.near_field.NearFieldFactor`, ordering and symbolic
+  factor reused while its pair list is), in the long-wave term the full ``R_lub``;
+* the low-rank term is added by Woodbury's identity (``rank`` sparse solves per
+  factorization, one ``rank x rank`` LU; :meth:`MatrixFreeSolver._long_wave`);
+* ``fixed_block="dense"``: the fixed spheres' own dense Ewald mobility ``M_FF`` instead
+  (factored once per trajectory; they never move) — measured worse in 3D beds (43 against
+  38 iterations at N = 1000 without the long-wave term), kept as an option.
 
 The stiff modes of ``R_lub`` (relative motion of nearly touching pairs, mobility
 ``1 - m(2)``: 0.375 along and 0.5625 across the line of centres) are inverted exactly at
-``M ~ m0 I``, ``m0 = 0.5``, so the iteration count does not grow with ``1 / min_gap``; the
-fixed layer (a distributor), whose collective modes have a mobility growing with the cell,
-is inverted exactly.  What is left for GMRES is the far-field coupling, bounded and smooth.
-Iterations against ``N`` and the volume fraction: ``benchmarks/bench_matrix_free.py``.
+``M ~ m0 I``, ``m0 = 0.5``, so the iteration count does not grow with ``1 / min_gap``.
+Measured (GMRES to 1e-6, ``benchmarks/bench_matrix_free.py``): 3D phi = 0.3 without the
+long-wave term 33, 43, 53 iterations at N = 500, 1000, 2000, with it (``long_wave`` 1.0)
+23 at N = 500; planar (area fraction 0.4) N = 1000: 98 without, 54 with ``long_wave``
+0.5.  The growth with ``N`` is reduced, not removed, while the rank cap holds the
+corrected band below ``long_wave``.
 """
 from __future__ import annotations
 
@@ -51,9 +62,21 @@ from .pairs import VerletPairs
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
 FIXED_BLOCKS = ("dense", "self")
+#: Wavenumber [1/a] of the preconditioner's long-wave correction: modes below it have far-field
+#: mobilities ``~ 1 + 4.5 phi / k^2`` (3D) that ``m0 I`` misses; the rank grows like ``V k^3``.
+DEFAULT_LONG_WAVE = 0.5
+#: Largest rank of that correction (the modes of smallest |k| first): its basis is a dense
+#: ``(nc N, rank)`` array and costs ``rank`` sparse solves per factorization.
+LONG_WAVE_MAX_RANK = 600
 #: Largest number of fixed-sphere unknowns whose dense mobility the preconditioner factors
 #: (5000: a 200 MB matrix, factored once per trajectory); above it ``m0 I`` is used.
 FIXED_DENSE_MAX = 5000
+
+
+def _lu_solve(lu, b):
+    from scipy.linalg import lu_solve
+
+    return lu_solve(lu, b, check_finite=False)
 
 
 def _rows(mask, nc):
@@ -94,13 +117,17 @@ class MatrixFreeSolver:
         GMRES restart length and number of restart cycles.
     pair_skin : float
         Verlet skin [a] of the lubrication and preconditioner pair lists.
+    long_wave : float
+        Wavenumber [1/a] below which the reciprocal-space part of ``M^inf`` enters the
+        preconditioner's ``M~_MM`` exactly (a low-rank term, by Woodbury's identity with the
+        sparse factor; :func:`long_wave_basis`); 0: ``M~_MM = m0 I`` only.
     """
 
     def __init__(self, cell, *, components=(0, 1, 2), tol=1e-6, n=1000, lubrication=True,
                  lub_cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP, backend="auto",
                  prune=DEFAULT_PRUNE, self_mobility=0.5, factor_method="auto",
-                 fixed_block="dense", gmres_tol=1e-8, restart=60, maxiter=20, pair_skin=0.5,
-                 nthreads=1):
+                 fixed_block="self", gmres_tol=1e-8, restart=60, maxiter=20, pair_skin=0.5,
+                 nthreads=1, long_wave=DEFAULT_LONG_WAVE):
         cell = check_cell(cell)
         if cell is None:
             raise ValueError("the matrix-free solve needs a periodic cell (spectral Ewald)")
@@ -117,6 +144,7 @@ class MatrixFreeSolver:
         self.lubrication = bool(lubrication)
         self.lub_cutoff, self.min_gap = float(lub_cutoff), float(min_gap)
         self.m0 = float(self_mobility)
+        self.long_wave = float(long_wave)
         self.fixed_block = fixed_block
         self.gmres_tol, self.restart, self.maxiter = float(gmres_tol), int(restart), int(maxiter)
         self.operator = FastEwaldMobility(cell, tol, components=self.components, backend=backend,
@@ -212,23 +240,62 @@ class MatrixFreeSolver:
         return v, its
 
     def _preconditioner(self, pos, fixed, lub, rows_m, rows_f):
+        """``r -> z``: the equations at ``M~ = m0 I (+ M_FF) + U C U^T``, ``R~`` (module doc)."""
         nm = rows_m.size
         mob = ~fixed
         if self.lubrication:
             self.near_field.factor(pos, self.cell, mob)
-            wsolve = lambda r: self.near_field.solve(r) / self.m0  # noqa: E731
+            bsolve = lambda r: self.near_field.solve(r) / self.m0  # noqa: E731
         else:
-            wsolve = lambda r: r  # noqa: E731
-        if not rows_f.size:
-            return wsolve
-        lub_fm = lub[rows_f][:, rows_m]
-        fsolve = self._fixed_solver(pos, fixed)
+            bsolve = lambda r: r  # noqa: E731
+        fsolve = self._fixed_solver(pos, fixed) if rows_f.size else None
+        lub_mm, lub_fm = lub[rows_m][:, rows_m], lub[rows_f][:, rows_m]
+        lw = self._long_wave(pos, fixed, lub_mm, bsolve, fsolve)
 
         def precondition(r):
-            wm = wsolve(r[:nm])
-            return np.concatenate([wm, lub_fm @ wm - fsolve(r[nm:])])
+            rm, rf = r[:nm], r[nm:]
+            y = bsolve(rm)
+            if lw is None:
+                wm, gf = y, (fsolve(rf) if rf.size else rf)
+            else:
+                um, uf, bu, vt, c, s = lw
+                rhs = vt @ y
+                if uf is not None:
+                    rhs += uf.T @ fsolve(rf)
+                t = _lu_solve(s, c @ rhs)
+                wm = y - bu @ t
+                gf = fsolve(rf - uf @ t) if uf is not None else (fsolve(rf) if rf.size else rf)
+            return np.concatenate([wm, lub_fm @ wm - gf]) if rf.size else wm
 
         return precondition
+
+    def _long_wave(self, pos, fixed, lub_mm, bsolve, fsolve):
+        """Woodbury factors of the long-wave term ``U C U^T`` of ``M~`` (None if off).
+
+        With ``t = C U^T (R W - F)`` the preconditioner's equations read
+        ``(I + m0 R~_MM) W_M = r_M - U_M t``, ``M~_FF g_F = r_F - U_F t`` (``g_F = R_FM W_M -
+        F_F``), closed by the ``rank x rank`` system ``(I + C G) t = C (U_M^T R B^-1 r_M +
+        U_F^T M~_FF^-1 r_F)``, ``G = U_M^T R B^-1 U_M + U_F^T M~_FF^-1 U_F``.  The fixed rows
+        join only with ``fixed_block="self"`` (a dense ``M_FF`` has its long waves already).
+        """
+        if self.long_wave <= 0:
+            return None
+        from scipy.linalg import lu_factor
+
+        p = self.operator.params
+        u, c = long_wave_basis(pos, p.cell, p.xi, self.long_wave, self.components)
+        if u.shape[1] == 0:
+            return None
+        u = u.reshape(pos.shape[0], self.nc, -1)
+        um = u[~fixed].reshape(-1, u.shape[2])
+        dense_ff = fsolve is None or self.fixed_block == "dense"
+        uf = None if dense_ff else u[fixed].reshape(-1, u.shape[2])
+        bu = bsolve(um)
+        vt = np.asarray((lub_mm @ um).T)  # U_M^T R_MM (R symmetric)
+        g = vt @ bu
+        if uf is not None:
+            g += uf.T @ fsolve(uf)
+        return um, uf, bu, vt, c, lu_factor(np.eye(g.shape[0]) + c @ g, check_finite=False)
 
     def _gmres(self, apply, b, precondition, x0, n):
         from scipy.sparse.linalg import LinearOperator, gmres
@@ -255,6 +322,71 @@ class MatrixFreeSolver:
                                f"{count[0]} iterations (residual {true_res:.2e}); raise "
                                "maxiter or loosen gmres_tol")
         return z, dict(iterations=count[0], residual=true_res)
+
+
+def long_wave_basis(positions, cell, xi, k_max, components=(0, 1, 2)):
+    """Low-rank long-wave part of the reciprocal Ewald sum, ``M_lw = U C U^T``.
+
+    ``M_lw = sum_{0 < |k| < k_max} m(k) (I - khat khat) e^{i k (x_i - x_j)}`` (Beenakker 1986
+    eq. 7; planar: the ``k_y``-summed multiplier of :func:`.fast_ewald.planar_multiplier` on
+    the in-plane modes), written over the half space as ``2 m(k) (I - khat khat)
+    [cos_i cos_j + sin_i sin_j]``.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3)
+        Centres [a].
+    cell : tuple of float
+        Periodic lengths [a].
+    xi : float
+        Ewald splitting parameter [1/a].
+    k_max : float
+        Largest wavenumber kept [1/a] (at most :data:`LONG_WAVE_MAX_RANK` columns, the
+        smallest ``|k|`` first).
+    components : tuple of int
+
+    Returns
+    -------
+    u : ndarray, shape (nc N, 2 nc K)
+        Columns ``cos(k.x) e_a`` and ``sin(k.x) e_a`` (interleaved rows).
+    c : ndarray, shape (2 nc K, 2 nc K)
+        Block-diagonal weights [1/(6 pi mu a)].
+    """
+    from .ewald import _kvectors, reciprocal_weight
+
+    comps = list(components)
+    nc = len(comps)
+    lengths = np.asarray(cell, float)
+    k = _kvectors(tuple(map(float, lengths)), float(k_max))
+    if nc == 2:
+        k = k[k[:, 1] == 0.0]
+    k = k[np.argsort(np.einsum("ij,ij->i", k, k), kind="stable")][:LONG_WAVE_MAX_RANK // (2 * nc)]
+    n = positions.shape[0]
+    if not k.shape[0]:
+        return np.zeros((nc * n, 0)), np.zeros((0, 0))
+    weights = []
+    for kv in k:
+        if nc == 2:  # the k_y-summed multiplier at this in-plane mode
+            w = np.zeros((2, 2))
+            q_max = int(k_max * lengths[1] / (2 * np.pi)) + 8
+            for q in range(-q_max, q_max + 1):
+                kk = kv + np.array([0.0, 2 * np.pi * q / lengths[1], 0.0])
+                k2 = kk @ kk
+                w += reciprocal_weight(k2, xi, float(np.prod(lengths))) * (
+                    np.eye(3) - np.outer(kk, kk) / k2)[np.ix_(comps, comps)]
+        else:
+            k2 = kv @ kv
+            w = reciprocal_weight(k2, xi, float(np.prod(lengths))) * (
+                np.eye(3) - np.outer(kv, kv) / k2)
+        weights += [2.0 * w, 2.0 * w]  # the cos and the sin block
+    from scipy.linalg import block_diag
+
+    phase = positions @ k.T
+    u = np.zeros((n, nc, k.shape[0], 2, nc))
+    for a in range(nc):
+        u[:, a, :, 0, a] = np.cos(phase)
+        u[:, a, :, 1, a] = np.sin(phase)
+    return u.reshape(nc * n, -1), block_diag(*weights)
 
 
 def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity=-1.0,

@@ -26,7 +26,7 @@ from .iterative import (PRECISIONS, cholesky_factor, cholesky_solve, mirror_uppe
                         preconditioned_cg)
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_matrix
 from .pairs import VerletPairs, max_displacement
-from .dense_limits import check_dense_fits
+from .dense_limits import MATRIX_FREE_GMRES_TOL, check_dense_fits
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
 PLANAR_TOL = 1e-12
@@ -502,7 +502,8 @@ class TerminalVelocitySolver:
       the dense path's ``O(N^2)`` memory and ``O(N^3)`` time do not fit).  No far-field
       matrix exists, so ``refresh`` and the far-field knobs of the settings other than
       ``tol`` are refused; planar scenes are solved in ``(x, z)`` with 2D transforms,
-      the lubrication pairs come from the Verlet list, ``cg_maxiter`` does not apply
+      GMRES stops at ``min(cg_tol, 1e-7)`` (its residual, in velocities, leaves an error
+      ~50x larger), the lubrication pairs come from the Verlet list, ``cg_maxiter`` does not apply
       (GMRES restarts every 60 iterations, at most 20 times) and a GMRES that does not
       converge raises ``RuntimeError`` (there is no dense fallback at the sizes this mode
       is for).  The solution carries no resistance matrix, so forces
@@ -729,7 +730,8 @@ class TerminalVelocitySolver:
             self._operator_key = key
             self._operator = MatrixFreeSolver(
                 cell, components=comps, tol=st.tol, n=n, lubrication=st.lubrication,
-                lub_cutoff=st.lub_cutoff, min_gap=st.min_gap, gmres_tol=self.cg_tol,
+                lub_cutoff=st.lub_cutoff, min_gap=st.min_gap,
+                gmres_tol=min(self.cg_tol, MATRIX_FREE_GMRES_TOL),
                 pair_skin=self.lubrication_pairs.skin)
             self._operator.lub_pairs = self.lubrication_pairs  # its state is checkpointed
             self._last_x = None
