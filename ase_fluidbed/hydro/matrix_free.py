@@ -329,7 +329,8 @@ def long_wave_basis(positions, cell, xi, k_max, components=(0, 1, 2)):
 
     ``M_lw = sum_{0 < |k| < k_max} m(k) (I - khat khat) e^{i k (x_i - x_j)}`` (Beenakker 1986
     eq. 7; planar: the ``k_y``-summed multiplier of :func:`.fast_ewald.planar_multiplier` on
-    the in-plane modes), written over the half space as ``2 m(k) (I - khat khat)
+    the in-plane modes ``k != 0``; the uniform in-plane ``k = 0`` term of the ``k_y != 0``
+    modes is left out), written over the half space as ``2 m(k) (I - khat khat)
     [cos_i cos_j + sin_i sin_j]``.
 
     Parameters
