@@ -312,7 +312,8 @@ def test_long_wave_basis_is_the_small_k_reciprocal_sum(planar):
                 k2 = k @ k
                 in_plane = k[[0, 2]] @ k[[0, 2]]
                 # planar: the in-plane k = 0 (k_y != 0 only) term is uniform and left out
-                if in_plane == 0 or (in_plane if planar else k2) >= k_max ** 2:
+                outside = (in_plane if planar else k2) >= k_max ** 2
+                if k2 == 0 or (planar and in_plane == 0) or outside:
                     continue
                 t = reciprocal_weight(k2, xi, float(np.prod(cell))) * (
                     np.eye(3) - np.outer(k, k) / k2)[np.ix_(comps, comps)]
