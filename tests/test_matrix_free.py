@@ -274,7 +274,8 @@ def test_preconditioner_factor_methods_agree_and_reuse_the_ordering():
     for method in (["cholmod"] if cholmod_available() else []) + ["splu"]:
         s = MatrixFreeSolver(CELL, tol=1e-8, n=len(pos), gmres_tol=1e-10, factor_method=method)
         v1, i1 = s.solve(pos, fixed, flow=0.1)
-        moved = pos + 1e-4 * rng.standard_normal(pos.shape)  # the pair lists stay valid
+        # a shift and a jiggle far below the gaps (1e-4): the pair lists stay valid
+        moved = pos + 0.013 + 1e-6 * np.random.default_rng(1).standard_normal(pos.shape)
         v2, _ = s.solve(moved, fixed, flow=0.1)
         out[method] = v1, i1["iterations"]
         assert s.near_field.factorizations == 2
