@@ -37,7 +37,7 @@ from bench_fast_ewald import planar_bed  # noqa: E402
 from bench_scaling import random_bed  # noqa: E402
 
 from ase_fluidbed.hydro import HydroSettings, solve_terminal_velocities  # noqa: E402
-from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver  # noqa: E402
+from ase_fluidbed.hydro.matrix_free import DEFAULT_LONG_WAVE, MatrixFreeSolver  # noqa: E402
 
 FLOW = 0.3
 KNOBS = dict(lub_cutoff=4.0, min_gap=1e-4)
@@ -79,7 +79,7 @@ def run_one(n, phi, args, chol):
                               fixed_block=args.fixed_block, long_wave=args.long_wave, **KNOBS)
     v, info = solver.solve(pos, fixed, flow=FLOW)
     t_mf = time.perf_counter() - t0
-    row = dict(n=n, phi=phi, long_wave=args.long_wave, grid=list(solver.operator.params.modes),
+    row = dict(n=n, phi=phi, long_wave=args.long_wave, fixed_block=args.fixed_block, grid=list(solver.operator.params.modes),
                r_cut=solver.operator.params.r_cut, matrix_free_s=t_mf,
                matrix_free_per_cholesky=t_mf / chol, gmres_iterations=info["iterations"],
                gmres_residual=info["residual"], lubrication_nonzeros=info["lubrication_nonzeros"],
@@ -107,8 +107,8 @@ def main():
     ap.add_argument("--gmres-tol", type=float, default=1e-6)
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--prune", type=float, default=2.5)
-    ap.add_argument("--fixed-block", default="dense", choices=("dense", "self"))
-    ap.add_argument("--long-wave", type=float, default=0.5,
+    ap.add_argument("--fixed-block", default="self", choices=("dense", "self"))
+    ap.add_argument("--long-wave", type=float, default=DEFAULT_LONG_WAVE,
                     help="wavenumber [1/a] of the preconditioner's long-wave correction")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
