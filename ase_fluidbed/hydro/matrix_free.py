@@ -39,17 +39,19 @@ Schultz 1986) with the preconditioner of the same equations at an approximate mo
 * the low-rank term is added by Woodbury's identity (``rank`` sparse solves per
   factorization, one ``rank x rank`` LU; :meth:`MatrixFreeSolver._long_wave`);
 * ``fixed_block="dense"``: the fixed spheres' own dense Ewald mobility ``M_FF`` instead
-  (factored once per trajectory; they never move) — measured worse in 3D beds (43 against
-  38 iterations at N = 1000 without the long-wave term), kept as an option.
+  of ``m0 I`` (factored once per trajectory; they never move; the long-wave term then
+  covers the mobile spheres only) — measured worse in 3D beds (43 against 38 iterations
+  at N = 1000 without the long-wave term), kept as an option.
 
 The stiff modes of ``R_lub`` (relative motion of nearly touching pairs, mobility
 ``1 - m(2)``: 0.375 along and 0.5625 across the line of centres) are inverted exactly at
 ``M ~ m0 I``, ``m0 = 0.5``, so the iteration count does not grow with ``1 / min_gap``.
-Measured (GMRES to 1e-6, ``benchmarks/bench_matrix_free.py``): 3D phi = 0.3 without the
-long-wave term 33, 43, 53 iterations at N = 500, 1000, 2000, with it (``long_wave`` 1.0)
-23 at N = 500; planar (area fraction 0.4) N = 1000: 98 without, 54 with ``long_wave``
-0.5.  The growth with ``N`` is reduced, not removed, while the rank cap holds the
-corrected band below ``long_wave``.
+Measured (GMRES to 1e-6, ``benchmarks/bench_matrix_free.py``, iteration counts): 3D
+phi = 0.3, N = 500 / 1000: 33 / 43 with ``M~ = m0 I`` and the dense ``M_FF`` (53 at
+N = 2000), 13 / 15 with the defaults (``long_wave`` 1.0, ``fixed_block="self"``); at
+N = 1000 and phi = 0.1 / 0.45: 9 / 14 (15 / 42 before).  Planar beds (area fraction 0.4):
+N = 2000: 218 before, 25 now; N = 4256: 35.  Above ~4000 3D spheres the rank cap keeps
+only the modes below ~0.6/a, so the band between the cap and ``long_wave`` is left to GMRES.
 """
 from __future__ import annotations
 
