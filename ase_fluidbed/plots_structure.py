@@ -94,8 +94,9 @@ def plot_bubble_distributions(points_dir, flow=0.3, stokes=(1.0, 10.0, 100.0)):
 
 
 def plot_void_maps(source, *, times=None, n=4, interval=10.0, title=None):
-    """Solid-fraction maps of a planar run with the detected bubbles (red) and
-    channels (blue) outlined (:mod:`ase_fluidbed.analysis.voids`).
+    """Solid-fraction maps of a planar run with the detected bubbles (red), channels
+    (blue) and the gap rooted at the distributor (green) outlined
+    (:mod:`ase_fluidbed.analysis.voids`).
 
     Parameters
     ----------
@@ -130,12 +131,14 @@ def plot_void_maps(source, *, times=None, n=4, interval=10.0, title=None):
         lab = void_labels(f, thr)
         xc = (np.arange(f.phi.shape[1]) + 0.5) * f.dx
         zc = (np.arange(f.phi.shape[0]) + 0.5) * f.dz
-        for group, colour in ((bubbles, "C3"), (channels, "C0")):
+        gaps = [v for v in voids if v.touches_bottom and not v.open_top]
+        for group, colour in ((bubbles, "C3"), (channels, "C0"), (gaps, "C2")):
             for v in group:
                 ax.contour(xc, zc, (lab == v.label).astype(float), levels=[0.5],
                            colors=colour, linewidths=1.5)
-        ax.set_title(f"t = {t[i]:.0f}: {len(bubbles)} bubble(s), {len(channels)} channel(s)",
-                     fontsize=8)
+        top = max([v.z_max - bottom for v in gaps], default=0.0)
+        ax.set_title(f"t = {t[i]:.0f}: {len(bubbles)} bubble(s), {len(channels)} channel(s), "
+                     f"gap {top:.0f} a", fontsize=8)
         ax.set_xlabel("x [a]")
     axes[0, 0].set_ylabel("z [a]")
     if title:

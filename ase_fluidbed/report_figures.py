@@ -11,10 +11,10 @@ CAPTIONS = {
                       "log10(bubble flux) over the fluidized points",
     "bubble_distributions": "Tracked bubbles at u∞ = 0.3: area, rise velocity and height "
                             "climbed, seeds pooled",
-    "void_maps_channeling": "Solid-fraction maps with the detected bubbles (red) and "
-                            "channels (blue), a point of the channeling side",
-    "void_maps_bubbling": "Solid-fraction maps with the detected bubbles (red) and "
-                          "channels (blue), a point of the bubbling side",
+    "void_maps_channeling": "Solid-fraction maps with the detected bubbles (red), channels "
+                            "(blue) and distributor gap (green), a channeling point",
+    "void_maps_bubbling": "Solid-fraction maps with the detected bubbles (red), channels "
+                          "(blue) and distributor gap (green), a bubbling point",
     "diffusion_checks": "D_x (segment-averaged ω = 0 estimator) against the EinsteinMSD "
                         "slope, their σ-distance, and D_x(T_s) against the segment length",
 }
