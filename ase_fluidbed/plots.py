@@ -385,7 +385,9 @@ def plot_energy_flow(table, fits=None, *, stokes=None, error="err"):
 
 def plot_vh_stokes(table, fits=None, *, flow=None):
     """Fig. 6: ``V_H(St)`` at ``u_inf`` = ``flow`` (default 0.3) with the transition
-    ``St`` and the two plateaus."""
+    ``St`` (shaded: its error) and the hinge fit of
+    :func:`ase_fluidbed.analysis.transition.hinge_fit` (or the two plateaus of the
+    geometric-mean method)."""
     flow = flow or _ref(fits, "st_transition", "flow", 0.3)
     fig, ax, x = _vs(table, "stokes", "V_H", "V_H_err", flow=flow, logx=True, logy=True,
                      xlabel=r"$St$", ylabel=r"$V_H$  [$a^2$]", title="Fig. 6")
@@ -393,6 +395,13 @@ def plot_vh_stokes(table, fits=None, *, flow=None):
     if v is not None:
         ax.axvline(v, color="k", ls="--", lw=1, label=f"transition St = {_fmt(v, e)}")
         c = fits["st_transition"].get("condition", {})
+        if c.get("sigma_ln"):
+            ax.axvspan(v * np.exp(-c["sigma_ln"]), v * np.exp(c["sigma_ln"]), color="0.85",
+                       zorder=0)
+        if c.get("plateau") and c.get("slope") is not None:
+            xx = np.geomspace(np.nanmin(x), np.nanmax(x), 200)
+            ax.plot(xx, c["plateau"] * (np.maximum(xx, v) / v) ** c["slope"], "k-", lw=1,
+                    label=rf"hinge: slope {_fmt(c['slope'], c.get('slope_err'))}")
         if c.get("threshold"):
             ax.axhline(c["threshold"], color="0.5", ls=":", lw=1,
                        label=r"$\sqrt{V_c V_b}$")

@@ -42,6 +42,54 @@ def plot_phase_features(grid):
     return fig
 
 
+def plot_vh_lines(agg, grid):
+    """``V_H(St)`` on every ``u_inf`` line with its hinge fit and ``St*`` (the
+    channeling/bubbling classification of :func:`ase_fluidbed.analysis.classify.classify_grid`).
+
+    Parameters
+    ----------
+    agg : dict
+        Seed-aggregated table (``flow``, ``stokes``, ``V_H``, ``V_H_err``).
+    grid : GridPhases
+        Of ``agg``.
+    """
+    from .analysis.transition import hinge_curve
+
+    fig, axes = _figure(1, 1, size=(6.5, 4.6))
+    ax = axes[0, 0]
+    flow = np.asarray(agg["flow"], float)
+    st = np.asarray(agg["stokes"], float)
+    vh = np.asarray(agg["V_H"], float)
+    ve = np.asarray(agg.get("V_H_err", np.full(len(vh), np.nan)), float)
+    for k, (u, h) in enumerate(sorted(grid.lines.items())):
+        c = f"C{k % 10}"
+        m = np.isclose(flow, u) & np.isin(grid.phase, FLUIDIZED) & (vh > 0)
+        o = np.argsort(st[m])
+        for ph in np.unique(grid.phase[m]):
+            q = grid.phase[m][o] == ph
+            sty = MARKERS.get(ph, MARKERS["unknown"])
+            ax.errorbar(st[m][o][q], vh[m][o][q], yerr=ve[m][o][q], marker=sty["marker"],
+                        mfc="none" if sty["mfc"] == "none" else c, mec=c, color=c, ms=5,
+                        capsize=2, ls="none")
+        lab = f"u∞ = {u:g}"
+        if h.supported:
+            xx = np.geomspace(st[m].min(), st[m].max(), 100)
+            ax.plot(xx, hinge_curve(h, xx), "-", color=c, lw=1)
+            lab += f": St* = {h.st_transition:.2g} (×÷{np.exp(h.sigma_ln):.2g})"
+            ax.plot([h.st_transition], [h.plateau], "v", color=c, ms=9, mfc="none")
+        else:
+            ax.plot(st[m][o], vh[m][o], ":", color=c, lw=1)
+            lab += ": no resolved break"
+        ax.plot([], [], "-", color=c, label=lab)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("St")
+    ax.set_ylabel("V_H  [a²]")
+    ax.set_title("V_H(St) per u∞ line, hinge fits (▽ = St*); markers: phase", fontsize=9)
+    _legend(ax)
+    return fig
+
+
 def _series(points_dir, flow, stokes):
     """The series files of every seed of one point under ``points_dir``."""
     out = []

@@ -153,7 +153,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         from .report_figures import structure_figures
 
         figs = make_figures(rd, t, fits)
-        figs.update(structure_figures(rd, t, grid))
+        figs.update(structure_figures(rd, t, grid, agg=agg))
 
     n = len(t.get("flow", []))
     status = np.asarray(t.get("status", np.array(["ok"] * n, object)), object)
@@ -333,9 +333,10 @@ def _methods(t):
         "- **Fits** (`analysis.fits`): `curve_fit` with the point errors as σ "
         "(absolute), errors from the covariance inflated by √(χ²/dof) when > 1; eq. 6 on "
         "the fluidized points; Arrhenius fits on fluidized points; eq. 18 on bubbling "
-        "points (natural log); transition St where V_H crosses the geometric mean of its "
-        "channeling and bubbling plateaus (interpolated in log–log; error = Monte-Carlo "
-        "over V_H errors ⊕ grid spacing/√12 in ln St).\n",
+        "points (natural log); transition St* on each u∞ line where V_H(St) leaves its "
+        "plateau: the hinge fit ln V_H = c + b·max(0, ln St − ln St*) (`analysis.transition`"
+        "; error = Birge-scaled Δχ² = 1 profile ⊕ the bracketing grid step/√12 in ln St), "
+        "the same fit that classifies the fluidized points.\n",
     ]
 
 

@@ -6,9 +6,13 @@ import os
 from pathlib import Path
 
 CAPTIONS = {
-    "phase_features": "Distributions the phase cuts are learned from (Otsu cuts, η = "
-                      "separability): log10(Ē/u∞²) over all points, log10 V_H and "
-                      "log10(bubble flux) over the fluidized points",
+    "phase_features": "Distributions of the phase features (Otsu cuts, η = "
+                      "separability): log10(Ē/u∞²) over all points (the fixed cut), "
+                      "log10 V_H, the distributor gap and log10(bubble flux) over the "
+                      "fluidized points (reported, no vote)",
+    "vh_lines": "V_H(St) on every u∞ line with the hinge fit that locates the "
+                "channel–bubble transition St* (the classification of the fluidized "
+                "points)",
     "bubble_distributions": "Tracked bubbles at u∞ = 0.3: area, rise velocity and height "
                             "climbed, seeds pooled",
     "void_maps_channeling": "Solid-fraction maps with the detected bubbles (red), channels "
@@ -20,7 +24,7 @@ CAPTIONS = {
 }
 
 
-def structure_figures(results_dir, table, grid, *, fmt="png", dpi=110):
+def structure_figures(results_dir, table, grid, *, agg=None, fmt="png", dpi=110):
     """Draw the structure figures into ``results_dir/figures``.
 
     Parameters
@@ -30,6 +34,8 @@ def structure_figures(results_dir, table, grid, *, fmt="png", dpi=110):
     table : dict
         Per-run summary table with the grid's phases.
     grid : GridPhases
+    agg : dict, optional
+        The seed-aggregated table ``grid`` classified (for ``vh_lines``).
 
     Returns
     -------
@@ -38,7 +44,7 @@ def structure_figures(results_dir, table, grid, *, fmt="png", dpi=110):
     """
     from .plots import find_point
     from .plots_structure import (plot_bubble_distributions, plot_diffusion_checks,
-                                  plot_phase_features, plot_void_maps)
+                                  plot_phase_features, plot_vh_lines, plot_void_maps)
 
     rd = Path(results_dir)
     figdir = rd / "figures"
@@ -63,6 +69,8 @@ def structure_figures(results_dir, table, grid, *, fmt="png", dpi=110):
                      "note": note}
 
     save("phase_features", lambda: plot_phase_features(grid))
+    if agg is not None:
+        save("vh_lines", lambda: plot_vh_lines(agg, grid))
     save("bubble_distributions", lambda: plot_bubble_distributions(rd / "points"))
     for name, phase, (u, st) in (("void_maps_channeling", "channeling", (0.3, 1.0)),
                                  ("void_maps_bubbling", "bubbling", (0.3, 10.0))):

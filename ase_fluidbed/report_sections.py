@@ -55,11 +55,20 @@ def classify_table(table, *, band=1.0):
     return t, agg, grid
 
 
+def _hinge_dict(h):
+    return {"st_transition": h.st_transition, "sigma_ln": h.sigma_ln, "plateau": h.plateau,
+            "slope": h.slope, "slope_err": h.slope_err, "chi2": h.chi2, "dof": h.dof,
+            "p_break": h.p_break, "supported": h.supported, "n_points": h.n_points,
+            "reason": h.reason}
+
+
 def phases_record(agg, grid):
-    """``phases.json`` content: the cuts and every point's features and phase."""
+    """``phases.json`` content: the cuts, every line's hinge fit and every point's
+    features and phase."""
     cuts = {k: {"threshold": c.threshold, "eta": c.eta, "n_values": int(len(c.values)),
                 "splits": bool(np.isfinite(c.eta) and c.eta >= ETA_MIN
-                               and len(c.values) >= MIN_VALUES)}
+                               and len(c.values) >= MIN_VALUES),
+                "votes": k == "log_e"}
             for k, c in grid.cuts.items()}
     pts = []
     for i in range(len(grid.phase)):
@@ -67,39 +76,58 @@ def phases_record(agg, grid):
                     "n_seeds": int(agg.get("n_seeds", np.ones(len(grid.phase)))[i]),
                     "phase": grid.phase[i], "reason": grid.reason[i],
                     **{k: float(v[i]) for k, v in grid.features.items()}})
-    return {"method": "Otsu cuts on the grid's distributions (analysis.classify)",
-            "eta_min": ETA_MIN, "cuts": cuts, "points": pts}
+    return {"method": "fixed: Otsu cut of log10(E/u^2) over the grid; channeling/bubbling: "
+                      "hinge fit of V_H(St) on each u_inf line (analysis.classify, "
+                      "analysis.transition)",
+            "eta_min": ETA_MIN, "cuts": cuts,
+            "lines": [{"flow": u, **_hinge_dict(h)} for u, h in sorted(grid.lines.items())],
+            "points": pts}
 
 
 def phase_section(agg, grid):
-    """Markdown: the cuts, the counts per phase and the phase diagram as a table."""
+    """Markdown: the cuts, the hinge fits, the counts per phase and the phase diagram."""
     c = grid.cuts
     L = ["## Phases from structure\n",
-         "Each point's seeds are averaged, then every threshold is learned from the grid "
-         "itself (`analysis.classify`: Otsu's cut of the histogram, separability η = "
-         "between-class / total variance; a cut is used only when η ≥ "
-         f"{ETA_MIN:g}, i.e. the values really fall into two groups — one Gaussian group "
-         f"gives 0.64 — and rests on at least {MIN_VALUES} points). The histograms are in "
-         "`figures/phase_features.png`.\n",
-         "| feature | points | cut | η | used |", "|---|---|---|---|---|"]
+         "Each point's seeds are averaged first. **Fixed** against fluidized: a threshold "
+         "learned from the grid itself (`analysis.classify`: Otsu's cut of the histogram "
+         "of log10(Ē/u∞²), separability η = between-class / total variance; used only when "
+         f"η ≥ {ETA_MIN:g}, i.e. the values really fall into two groups — one Gaussian "
+         f"group gives 0.64 — and it rests on at least {MIN_VALUES} points). "
+         "**Channeling** against **bubbling**: line by line in u∞, as the paper does "
+         "(Fig. 6), where V_H(St) leaves its small-St plateau — the hinge fit "
+         "ln V_H = c + b·max(0, ln St − ln St*) (`analysis.transition`), accepted when it "
+         "beats one power law (F-test p < 0.01) with a resolved rise (b > 3σ). Points more "
+         "than 1σ (in ln St) below St* are channeling, above it bubbling, within it "
+         "transition; a line without a resolved break stays 'fluidized'. The other "
+         "features are reported, without a vote; their histograms are in "
+         "`figures/phase_features.png`, the fits in `figures/vh_lines.png`.\n",
+         "| feature | points | Otsu cut | η | role |", "|---|---|---|---|---|"]
     names = {"log_e": "log10(Ē/u∞²), all points",
              "log_vh": "log10 V_H, fluidized points",
              "gap": "distributor gap height [a], fluidized points",
-             "log_flux": "log10(bubble rate × climb), fluidized points (reported, no vote)"}
+             "log_flux": "log10(bubble rate × climb), fluidized points"}
     for k in ("log_e", "log_vh", "gap", "log_flux"):
         ok = np.isfinite(c[k].eta) and c[k].eta >= ETA_MIN
         enough = len(c[k].values) >= MIN_VALUES
-        used = "yes" if ok and enough else ("no (one group)" if enough else
-                                           f"no (< {MIN_VALUES} points)")
+        if k == "log_e":
+            role = "votes (fixed)" if ok and enough else (
+                "no vote: one group" if enough else f"no vote: < {MIN_VALUES} points")
+        else:
+            role = "reported" + (" (two groups)" if ok and enough else " (one group)")
         L.append(f"| {names[k]} | {len(c[k].values)} | {c[k].threshold:.3g} | "
-                 f"{c[k].eta:.3f} | {used} |")
-    if np.isfinite(c["log_vh"].threshold):
-        used = np.isfinite(c["log_vh"].eta) and c["log_vh"].eta >= ETA_MIN and \
-            len(c["log_vh"].values) >= MIN_VALUES
-        L.append(f"\nThe V_H cut is {10 ** c['log_vh'].threshold:.3g} a² "
-                 f"(log10 = {c['log_vh'].threshold:.2f})"
-                 + ("." if used else ": not used — log10 V_H spreads over the fluidized "
-                    "points without a gap, so V_H alone does not split them in two."))
+                 f"{c[k].eta:.3f} | {role} |")
+    L += ["\nHinge fits of V_H(St), one per u∞ line:\n",
+          "| u∞ | points | St* | ×÷ (e^σ) | plateau V_H [a²] | slope b | F-test p | "
+          "χ²/dof | break |", "|---|---|---|---|---|---|---|---|---|"]
+    for u, h in sorted(grid.lines.items()):
+        red = h.chi2 / h.dof if h.dof > 0 else float("nan")
+        brk = "yes" if h.supported else f"no: {h.reason}"
+        if h.n_points < 5:
+            L.append(f"| {u:g} | {h.n_points} | — | — | — | — | — | — | no: {h.reason} |")
+            continue
+        L.append(f"| {u:g} | {h.n_points} | {h.st_transition:.3g} | "
+                 f"{math.exp(h.sigma_ln):.2f} | {h.plateau:.3g} | "
+                 f"{h.slope:.2f} ± {h.slope_err:.2f} | {h.p_break:.2g} | {red:.2f} | {brk} |")
     counts = {p: int(np.sum(grid.phase == p)) for p in (*PHASES, "unknown")}
     L.append("\nPoints per phase: " + ", ".join(f"{p} {n}" for p, n in counts.items() if n)
              + ".\n")

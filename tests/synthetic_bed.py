@@ -18,7 +18,9 @@ def synthetic_simulate_point(flow, stokes, *, seed=0, total_time=200.0, dt=0.05,
     x and z with variance ``E_target / 2`` per component, ``E_target = A_E (u - u_c)``
     (0 below ``u_c``), correlation time ``tau = 0.5 + St / 20``, times a start-up
     envelope (a peak of ``E`` at ``t = 0.1 total_time``); ``H(t)`` oscillates with
-    amplitude 0.6 a for ``St >= 5`` ("bubbling") and 0.03 a below ("channeling").  The
+    amplitude ``0.2 sqrt(max(St, 3) / 3)`` a, so ``V_H = 0.02 max(St, 3) / 3`` a^2: a
+    plateau below ``St* = 3`` ("channeling") and ``V_H ∝ St`` above ("bubbling"), the
+    shape :func:`ase_fluidbed.analysis.transition.hinge_fit` looks for.  The
     summary carries ``settings.result.synthetic = True`` and the report flags it.
 
     Returns
@@ -51,7 +53,7 @@ def synthetic_simulate_point(flow, stokes, *, seed=0, total_time=200.0, dt=0.05,
     lx = cell[0]
     x0 = np.stack([rng.random(n_mobile) * lx, np.zeros(n_mobile),
                    3.0 + rng.random(n_mobile) * 20.0], axis=1)
-    amp = 0.6 if stokes >= 5 else 0.03
+    amp = 0.2 * math.sqrt(max(stokes, 3.0) / 3.0)
     period = 0.1 * total_time
     x[:, :, 2] -= x[:, :, 2].mean(axis=1, keepdims=True)   # H(t) set by hand below
     x = x + x0[None]

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from ase_fluidbed.analysis.classify import ETA_MIN, classify_grid, otsu_threshold
+from ase_fluidbed.analysis.transition import hinge_fit
 
 
 def test_otsu_splits_two_groups_in_the_gap():
@@ -38,47 +39,108 @@ def test_otsu_matches_brute_force_between_class_variance():
     assert between(thr) == pytest.approx(between(best), rel=1e-3)
 
 
-def synthetic_grid():
-    """u in {0.05, 0.3, 0.6}, St in {0.1, 1, 10, 100}: fixed at 0.05; channeling for
-    St <= 1 (small V_H, a tall gap at the distributor); bubbling for St >= 10."""
+STOKES = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
+ST_STAR = 3.0
+
+
+def hinge_vh(u, st, rng, rel=0.05):
+    """V_H of a line with a plateau ~u^3 below St* = 3 and V_H ∝ St above, 5 % noise."""
+    return 3.0 * u ** 3 * (max(st, ST_STAR) / ST_STAR) * np.exp(rng.normal(0.0, rel))
+
+
+def synthetic_grid(seed=0):
+    """u in {0.05, 0.2, 0.3, 0.6}, St of the paper's grid: fixed at 0.05; on every other
+    line V_H(St) has a plateau below St* = 3 and rises as St above it; the plateau scales
+    as u^3, so the bubbling V_H of one line is the channeling V_H of the next."""
+    rng = np.random.default_rng(seed)
     rows = {k: [] for k in ("flow", "stokes", "E_mean", "V_H", "V_H_err",
                             "void_bubble_rate", "void_rise_distance",
                             "void_channel_fraction", "void_gap_height")}
-    for u in (0.05, 0.3, 0.6):
-        for st in (0.1, 1.0, 10.0, 100.0):
+    for u in (0.05, 0.2, 0.3, 0.6):
+        for st in STOKES:
             fixed = u == 0.05
-            bub = st >= 10 and not fixed
             rows["flow"].append(u)
             rows["stokes"].append(st)
             rows["E_mean"].append(1e-7 if fixed else 0.5 * u * u * (1 + 0.1 * np.log10(st)))
-            rows["V_H"].append(1e-6 if fixed else (2.0 * st ** 0.1 if bub else 0.1))
-            rows["V_H_err"].append(1e-7 if fixed else (0.3 if bub else 0.02))
-            rows["void_bubble_rate"].append(0.0 if fixed else (0.08 if bub else 0.01))
-            rows["void_rise_distance"].append(np.nan if fixed else (15.0 if bub else 1.0))
+            vh = 1e-6 if fixed else hinge_vh(u, st, rng)
+            rows["V_H"].append(vh)
+            rows["V_H_err"].append(0.05 * vh)
+            rows["void_bubble_rate"].append(0.0 if fixed else 0.08)
+            rows["void_rise_distance"].append(np.nan if fixed else 5.0)
             rows["void_channel_fraction"].append(0.0)
-            rows["void_gap_height"].append(1.0 if fixed else (5.0 if bub else 9.0))
+            rows["void_gap_height"].append(1.0 if fixed else 9.0 - np.log(st))
     return {k: np.array(v, float) for k, v in rows.items()}
 
 
-def test_classify_synthetic_grid():
-    t = synthetic_grid()
-    g = classify_grid(t)
-    want = np.where(t["flow"] == 0.05, "fixed",
-                    np.where(t["stokes"] >= 10, "bubbling", "channeling"))
-    assert list(g.phase) == list(want)
-    assert g.cuts["log_e"].eta > 0.9 and g.cuts["log_vh"].eta > 0.9
-    assert 5.0 < g.cuts["gap"].threshold < 9.0
+def test_hinge_fit_recovers_the_break_and_its_error():
+    rng = np.random.default_rng(4)
+    zs = []
+    for _ in range(40):
+        vh = [hinge_vh(0.3, s, rng) for s in STOKES]
+        h = hinge_fit(STOKES, vh, 0.05 * np.asarray(vh))
+        assert h.supported
+        assert h.slope == pytest.approx(1.0, abs=0.15)
+        assert h.plateau == pytest.approx(3.0 * 0.3 ** 3, rel=0.1)
+        zs.append(np.log(h.st_transition / ST_STAR) / h.sigma_ln)
+    # the error covers the truth: |z| < 2 in nearly all draws, and it is not inflated
+    # beyond use (the bracketing grid interval 2..5 alone gives sigma_ln = 0.26)
+    assert np.mean(np.abs(zs) < 2.0) >= 0.9
+    assert np.median(np.abs(zs)) > 0.05
+    exact = hinge_fit(STOKES, [max(s, ST_STAR) for s in STOKES], 0.05)
+    assert exact.st_transition == pytest.approx(ST_STAR, rel=0.02)
 
 
-def test_a_point_near_the_cut_or_with_disagreeing_features_is_transition():
+def test_one_power_law_or_a_flat_line_has_no_break():
+    rng = np.random.default_rng(5)
+    st = np.asarray(STOKES)
+    power = 0.1 * st ** 0.8 * np.exp(rng.normal(0, 0.05, st.size))
+    h = hinge_fit(st, power, 0.05 * power)
+    assert not h.supported and "power law" in h.reason
+    flat = 0.2 * np.exp(rng.normal(0, 0.05, st.size))
+    g = hinge_fit(st, flat, 0.05 * flat)
+    assert not g.supported
+    few = hinge_fit(st[:4], power[:4], 0.05 * power[:4])
+    assert not few.supported and "needs" in few.reason
+
+
+def test_classify_synthetic_grid_line_by_line():
     t = synthetic_grid()
-    i = int(np.flatnonzero((t["flow"] == 0.3) & (t["stokes"] == 1.0))[0])
-    t["V_H_err"][i] = 5.0            # V_H no longer resolved from the cut
-    j = int(np.flatnonzero((t["flow"] == 0.6) & (t["stokes"] == 1.0))[0])
-    t["void_gap_height"][j] = 5.0    # the gap detaches as in a bubbling bed, V_H small
     g = classify_grid(t)
-    assert g.phase[i] == "transition" and "error" in g.reason[i]
-    assert g.phase[j] == "transition" and "disagree" in g.reason[j]
+    fixed = t["flow"] == 0.05
+    assert list(g.phase[fixed]) == ["fixed"] * fixed.sum()
+    fl = ~fixed
+    assert set(g.phase[fl & (t["stokes"] <= 1.0)]) == {"channeling"}
+    assert set(g.phase[fl & (t["stokes"] >= 10.0)]) == {"bubbling"}
+    assert set(g.phase[fl & (t["stokes"] == 2.0)]) <= {"channeling", "transition"}
+    assert set(g.phase[fl & (t["stokes"] == 5.0)]) <= {"transition", "bubbling"}
+    for u in (0.2, 0.3, 0.6):
+        h = g.lines[u]
+        assert h.supported and abs(np.log(h.st_transition / ST_STAR)) < 2 * h.sigma_ln
+    assert g.cuts["log_e"].eta > 0.9
+
+
+def test_a_grid_wide_vh_threshold_would_mislabel_what_the_lines_get_right():
+    t = synthetic_grid()
+    g = classify_grid(t)
+    fl = t["flow"] > 0.05
+    thr = g.cuts["log_vh"].threshold
+    by_cut = np.where(np.log10(t["V_H"]) > thr, "bubbling", "channeling")
+    clear = fl & ((t["stokes"] <= 1.0) | (t["stokes"] >= 10.0))
+    # one V_H threshold over the grid gets some clear points wrong (the plateau of
+    # u = 0.6 sits above the bubbling V_H of u = 0.2); the per-line fits get all right
+    assert np.any(by_cut[clear] != g.phase[clear])
+    assert np.all(np.isin(g.phase[clear], ["channeling", "bubbling"]))
+
+
+def test_a_line_without_a_break_stays_fluidized():
+    t = synthetic_grid()
+    on = t["flow"] == 0.6
+    t["V_H"][on] = 0.5 * t["stokes"][on] ** 0.7
+    t["V_H_err"][on] = 0.05 * t["V_H"][on]
+    g = classify_grid(t)
+    assert set(g.phase[on]) == {"fluidized"}
+    assert "power law" in g.reason[np.flatnonzero(on)[0]]
+    assert "bubbling" in set(g.phase[t["flow"] == 0.3])
 
 
 def test_no_fixed_points_when_energy_is_one_group():
@@ -89,14 +151,15 @@ def test_no_fixed_points_when_energy_is_one_group():
     t["E_mean"] = t["flow"] ** 2 * np.exp(rng.normal(0, 0.2, keep.sum()))
     g = classify_grid(t)
     assert "fixed" not in set(g.phase)
-    assert set(g.phase) == {"bubbling", "channeling"}
+    assert {"bubbling", "channeling"} <= set(g.phase)
 
 
 def test_too_few_points_do_not_make_a_cut():
     t = synthetic_grid()
-    keep = (t["stokes"] == 10.0) | (t["flow"] == 0.05)
-    t = {k: v[keep] for k, v in t.items()}          # 3 fixed + 2 fluidized points
+    keep = (t["stokes"] == 10.0) | ((t["flow"] == 0.05) & (t["stokes"] <= 1.0))
+    t = {k: v[keep] for k, v in t.items()}          # 3 fixed + 3 fluidized points
     g = classify_grid(t)
-    # five points: no cut on log_e (fewer than MIN_VALUES), so nothing is called fixed
+    # six points: no cut on log_e (fewer than MIN_VALUES), so nothing is called fixed,
+    # and one St per line cannot locate a break
     assert "fixed" not in set(g.phase)
     assert set(g.phase) == {"fluidized"}

@@ -85,7 +85,7 @@ def test_transition_stokes_geometric_mean_and_steepest():
     st = np.array([0.1, 0.3, 1.0, 2.0, 4.0, 6.0, 10.0, 30.0, 100.0])
     vh = vh_curve(st)
     phase = np.where(vh > 0.03, "bubbling", "channeling")
-    r = transition_stokes(st, vh, 0.05 * vh, phase)
+    r = transition_stokes(st, vh, 0.05 * vh, phase, method="geometric-mean")
     assert r.params["st_transition"] == pytest.approx(5.0, rel=0.15)
     assert abs(r.params["st_transition"] - 5.0) < 2 * r.errors["st_transition"]
     assert r.condition["bracket"] == [4.0, 6.0]
@@ -93,8 +93,22 @@ def test_transition_stokes_geometric_mean_and_steepest():
     s = transition_stokes(st, vh, method="steepest")
     assert s.params["st_transition"] == pytest.approx(np.sqrt(4 * 6))
     # without phases: lowest and highest thirds are the plateaus
-    n = transition_stokes(st, vh)
+    n = transition_stokes(st, vh, method="geometric-mean")
     assert n.params["st_transition"] == pytest.approx(5.0, rel=0.15)
+
+
+def test_transition_stokes_hinge_is_the_default():
+    st = np.array([0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0])
+    vh = 0.01 * np.maximum(st, 4.0) ** 1.2
+    r = transition_stokes(st, vh, 0.05 * vh)
+    assert r.params["st_transition"] == pytest.approx(4.0, rel=0.05)
+    assert r.condition["slope"] == pytest.approx(1.2, rel=0.02)
+    # the error includes the grid's resolution between St = 2 and 5
+    assert r.errors["st_transition"] >= 4.0 * np.log(5 / 2) / np.sqrt(12) * 0.99
+    # one power law over the whole line: no break, a reason instead of a number
+    noisy = 0.05 * st ** 0.8 * np.exp(np.random.default_rng(7).normal(0, 0.05, st.size))
+    none = transition_stokes(st, noisy, 0.05 * noisy)
+    assert none.params == {} and "power law" in none.reason
 
 
 def test_impossible_fits_give_reasons_not_numbers():
@@ -117,8 +131,8 @@ def synthetic_table(rng):
             for seed in (0, 1):
                 fixed = u < 0.1
                 E = 0.0 if fixed else 1.5 * (u - 0.1) * (1 + rng.normal(0, 0.02))
-                vh = vh_curve(st) * (1 + rng.normal(0, 0.05))
-                bub = (not fixed) and vh > 0.03
+                vh = 0.003 * (max(st, 5.0) / 5.0) ** 1.5 * (1 + rng.normal(0, 0.05))
+                bub = (not fixed) and st > 5.0
                 H = (3.0 * u / 0.3) * np.log(st) + 16.5 if bub else 17.0
                 mu = 2.0 * np.exp(0.113 / u) * (1 + rng.normal(0, 0.02))
                 c = 0.05 * np.exp(0.175 / u) + rng.normal(0, 0.01)

@@ -15,7 +15,7 @@ from synthetic_bed import synthetic_simulate_point
 @pytest.fixture(scope="module")
 def sweep_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper_quick")
-    run_sweep([0.05, 0.15, 0.3, 0.45, 0.6], [0.5, 2.0, 10.0, 20.0, 100.0], out_dir=out,
+    run_sweep([0.05, 0.15, 0.3, 0.6], [0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 100.0], out_dir=out,
               simulate=synthetic_simulate_point, scheduler="sync", progress=False,
               total_time=40.0, dt=0.05, sample_interval=0.5,
               knobs={"n_mobile": 16}, summarize_kwargs={"msd": False})
@@ -52,15 +52,19 @@ def test_report_fits_and_figures(sweep_dir):
     # report says why the figure is missing instead of drawing an empty one
     assert "no series.npz with bubble tracks" in text
     # the synthetic bed's phases are known by construction: at rest below u_c = 0.1,
-    # H(t) oscillating (V_H = 0.18 a^2) for St >= 5 and nearly still (4.5e-4 a^2) below;
-    # the grid's cuts must find exactly that, and the transition between St = 2 and 10
+    # V_H = 0.02 a^2 up to St* = 3 and growing as St beyond; the grid's fixed cut and the
+    # per-line hinge fits must find exactly that
     t = read_table(sweep_dir)
-    want = np.where(t["flow"] < 0.1, "fixed",
-                    np.where(t["stokes"] >= 5, "bubbling", "channeling"))
-    assert list(t["phase"]) == list(want)
-    assert 2.0 < fits["st_transition"]["value"] < 10.0
+    fl, st, ph = t["flow"] > 0.1, t["stokes"], t["phase"]
+    assert set(ph[~fl]) == {"fixed"}
+    assert set(ph[fl & (st <= 1.0)]) == {"channeling"}
+    assert set(ph[fl & (st >= 10.0)]) == {"bubbling"}
+    assert set(ph[fl & ((st == 2.0) | (st == 5.0))]) <= {"channeling", "transition",
+                                                         "bubbling"}
+    assert fits["st_transition"]["value"] == pytest.approx(3.0, rel=0.1)
     phases = json.loads((sweep_dir / "phases.json").read_text())
-    assert phases["cuts"]["log_vh"]["splits"] and len(phases["points"]) == 25
+    assert len(phases["points"]) == 28
+    assert [ln["supported"] for ln in phases["lines"]] == [True, True, True]
     verdicts = {c["claim"]: c["verdict"] for c in fits["claims"]}
     # u_c = 0.1 at every St by construction; C_H of a bed whose H-bar does not grow
     # with ln St cannot match the paper's 3.087

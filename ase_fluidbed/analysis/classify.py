@@ -14,36 +14,38 @@ Features (one value per point; seeds averaged first):
 1. ``log_e = log10(E-bar / u_inf^2)``.  A resting bed has rms speeds far below the flow
    (only settling and collision jitter); a fluidized one moves at speeds of order
    ``u_inf``.  Below the Otsu cut of ``log_e`` over all points: **fixed**.
-2. Among fluidized points, two views of the channel--bubble distinction:
-   ``log_vh = log10 V_H`` (the paper's own indicator, Fig. 6: every bubble rising through
-   the bed lifts the centre of mass) and ``gap`` = ``void_gap_height``, the mean height
-   [a] to which the void rooted at the distributor reaches into the bed
-   (:mod:`ase_fluidbed.analysis.voids`).  The paper's mechanism (Sec. III A): the gap
-   between the fixed and the mobile spheres "may grow into a bubble and propagate
-   upward through the particles, or may construct a channel" -- in a channeling bed
-   the gap stands as a path of fluid up into the bed (a tall gap), in a bubbling bed it
-   detaches as bubbles (a short one).  Each feature gets its own Otsu cut over the
-   fluidized points.  V_H above and gap below their cuts: **bubbling**; V_H below and
-   gap above: **channeling**; the two views disagree, or ``V_H`` lies within ``band``
-   errors of its cut: **transition** (the paper's triangles, Fig. 1).
-   The bubble flux ``log_flux = log10(bubble rate x median climb)`` is reported as a
-   third feature but does not vote: measured along u∞ = 0.2 of the full grid, small
-   closed voids detach from the standing gap of a channeling bed more often than the
-   large bubbles of a bubbling bed are tracked (flux 0.4-0.6 at St <= 2 against 0.08
-   at St = 10), so the flux does not order the phases.
-3. The fraction of frames with a spanning channel (``void_channel_fraction``) is
-   reported beside them, not voted with: in the paper's own words "it is hard to
-   distinguish the channeling phase from the bubbling phase" from snapshots.
+2. Among fluidized points, channeling against bubbling **line by line** in ``u_inf``,
+   the paper's own way (Sec. III A, Fig. 6: "V_H is small in the channeling phase and
+   large in the bubbling phase", transition "around St = 5" at ``u_inf = 0.3``): on
+   each line the hinge fit of :mod:`ase_fluidbed.analysis.transition` locates the
+   ``St*`` where ``V_H(St)`` leaves its plateau.  ``St < St* e^(-band sigma)``:
+   **channeling**; ``St > St* e^(band sigma)``: **bubbling**; between: **transition**
+   (the paper's triangles, Fig. 1).  A line whose ``V_H(St)`` shows no resolved break
+   (too few points, or one power law fits as well) stays **fluidized** (unresolved).
+   One threshold on ``V_H`` over the whole grid would not do: on the full grid ``V_H``
+   grows with ``u_inf`` at fixed ``St`` as steeply as with ``St``, and its grid-wide
+   histogram has one group (its Otsu separability is reported).
+3. Reported beside them, without a vote: Otsu cuts of ``log_vh`` and of ``gap`` =
+   ``void_gap_height`` (the mean height [a] to which the void rooted at the
+   distributor reaches into the bed, :mod:`ase_fluidbed.analysis.voids`; the paper's
+   gap that "may grow into a bubble ... or may construct a channel"), the bubble flux
+   ``log_flux = log10(bubble rate x median climb)`` and the fraction of frames with a
+   spanning channel (``void_channel_fraction``).  In the paper's words "it is hard to
+   distinguish the channeling phase from the bubbling phase" from snapshots; on the
+   full grid the gap shrinks steadily with ``St`` on every line instead of falling
+   into two groups.
 
 Units: ``E`` in ``U0^2``, ``V_H`` in ``a^2``, rates in ``1/(a/U0)``, climbs in ``a``.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from .phases import BUBBLING, CHANNELING, FIXED, FLUIDIZED_UNRESOLVED, TRANSITION
+from .transition import hinge_fit
 
 #: Separability a cut needs to count as a split into two groups: a single Gaussian
 #: group gives 2/pi = 0.64 at its best cut, a uniform one 0.75; two groups separated by
@@ -79,10 +81,13 @@ class GridPhases(NamedTuple):
     features: dict
     """``log_e``, ``log_vh``, ``gap``, ``log_flux``, ``channel_fraction``: (n,) arrays."""
     cuts: dict
-    """``{"log_e": Cut, "log_vh": Cut, "gap": Cut, "log_flux": Cut}`` (the last is
-    reported, not voted)."""
+    """``{"log_e": Cut, "log_vh": Cut, "gap": Cut, "log_flux": Cut}`` (only ``log_e``
+    votes; the others are reported)."""
     reason: np.ndarray
     """(n,) a short why per point."""
+    lines: dict
+    """``{u_inf: HingeFit}`` for every line with fluidized points
+    (:func:`ase_fluidbed.analysis.transition.hinge_fit`)."""
 
 
 def otsu_threshold(values, bins=64):
@@ -128,10 +133,6 @@ def otsu_threshold(values, bins=64):
 def _splits(cut):
     return bool(np.isfinite(cut.threshold) and np.isfinite(cut.eta) and cut.eta >= ETA_MIN
                 and len(cut.values) >= MIN_VALUES)
-
-
-def _names(*cuts):
-    return " and ".join(c.feature for c in cuts if _splits(c))
 
 
 def _cut(name, values):
@@ -180,12 +181,12 @@ def classify_grid(table, *, band=1.0):
     ----------
     table : dict of str -> array_like
         One row per point (average seeds first,
-        :func:`~ase_fluidbed.analysis.summary.aggregate_points`): ``flow``, ``E_mean``,
-        ``V_H``, ``V_H_err``, ``void_gap_height`` (and, reported only,
+        :func:`~ase_fluidbed.analysis.summary.aggregate_points`): ``flow``, ``stokes``,
+        ``E_mean``, ``V_H``, ``V_H_err`` (and, reported only, ``void_gap_height``,
         ``void_bubble_rate``, ``void_rise_distance``, ``void_channel_fraction``).
     band : float
-        A point whose ``V_H`` lies within ``band`` of its errors of the ``V_H`` cut is
-        a transition point (default 1).
+        Points within ``band`` errors of their line's ``St*`` (in ``ln St``) are
+        transition points (default 1).
 
     Returns
     -------
@@ -204,30 +205,27 @@ def classify_grid(table, *, band=1.0):
     phase[fixed] = FIXED
     reason[fixed] = "log10(E/u^2) below its cut"
     fl = known & ~fixed
-    cut_v = _cut("log_vh", f["log_vh"][fl])
-    cut_b = _cut("gap", f["gap"][fl])
-    cut_f = _cut("log_flux", f["log_flux"][fl])
+    cuts = {"log_e": cut_e, "log_vh": _cut("log_vh", f["log_vh"][fl]),
+            "gap": _cut("gap", f["gap"][fl]), "log_flux": _cut("log_flux", f["log_flux"][fl])}
+    flow = np.asarray(table["flow"], float)
+    st = np.asarray(table["stokes"], float)
     vh = np.asarray(table["V_H"], float)
     ve = np.asarray(table.get("V_H_err", np.full(n, np.nan)), float)
-    for i in np.flatnonzero(fl):
-        votes = []
-        near = False
-        if _splits(cut_v) and np.isfinite(f["log_vh"][i]):
-            votes.append(f["log_vh"][i] > cut_v.threshold)
-            thr = 10.0 ** cut_v.threshold
-            near = bool(np.isfinite(ve[i]) and abs(vh[i] - thr) <= band * ve[i])
-        if _splits(cut_b) and np.isfinite(f["gap"][i]):
-            votes.append(f["gap"][i] < cut_b.threshold)      # a short gap: bubbling
-        if not votes:
-            phase[i], reason[i] = FLUIDIZED_UNRESOLVED, "neither feature splits in two"
-        elif near:
-            phase[i], reason[i] = TRANSITION, "V_H within its error of the cut"
-        elif all(votes):
-            phase[i], reason[i] = BUBBLING, "bubbling side of " + _names(cut_v, cut_b)
-        elif not any(votes):
-            phase[i], reason[i] = CHANNELING, "channeling side of " + _names(cut_v, cut_b)
-        else:
-            phase[i] = TRANSITION
-            reason[i] = "V_H and the distributor gap disagree"
-    return GridPhases(phase, f, {"log_e": cut_e, "log_vh": cut_v, "gap": cut_b,
-                                 "log_flux": cut_f}, reason)
+    lines = {}
+    for u in np.unique(np.round(flow[fl], 10)):
+        on = fl & np.isclose(flow, u, rtol=1e-9)
+        h = hinge_fit(st[on], vh[on], ve[on])
+        lines[float(u)] = h
+        for i in np.flatnonzero(on):
+            if not h.supported:
+                phase[i], reason[i] = FLUIDIZED_UNRESOLVED, f"u_inf = {u:g} line: {h.reason}"
+                continue
+            z = math.log(st[i] / h.st_transition) / h.sigma_ln
+            where = f"St* = {h.st_transition:.3g} (sigma_ln {h.sigma_ln:.2f}) on u_inf = {u:g}"
+            if z < -band:
+                phase[i], reason[i] = CHANNELING, "V_H plateau: below " + where
+            elif z > band:
+                phase[i], reason[i] = BUBBLING, "V_H rising: above " + where
+            else:
+                phase[i], reason[i] = TRANSITION, "within the error of " + where
+    return GridPhases(phase, f, cuts, reason, lines)

@@ -350,14 +350,34 @@ def _crossing(ls, lv, lthr):
     return None, None
 
 
-def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="geometric-mean",
+def _hinge_result(res, st, vh, ve):
+    from .transition import hinge_fit
+
+    h = hinge_fit(st, vh, ve)
+    res.condition.update({"plateau": _f(h.plateau), "slope": _f(h.slope),
+                          "slope_err": _f(h.slope_err), "p_break": _f(h.p_break),
+                          "sigma_ln": _f(h.sigma_ln)})
+    res.chi2, res.dof = h.chi2, h.dof
+    if not h.supported:
+        res.reason = h.reason
+        return res
+    res.params = {"st_transition": h.st_transition}
+    res.errors = {"st_transition": h.st_transition * h.sigma_ln}
+    return res
+
+
+def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="hinge",
                       n_mc=2000, seed=0, condition=None):
     """``St`` of the channel--bubble transition from ``V_H(St)`` at one ``u_inf``
     (paper Fig. 6: "transition around St = 5" at ``u_inf = 0.3``).
 
     Methods
     -------
-    ``"geometric-mean"`` (default)
+    ``"hinge"`` (default)
+        Where ``V_H(St)`` leaves its small-``St`` plateau: the broken-line fit of
+        :func:`ase_fluidbed.analysis.transition.hinge_fit` (``phase`` only drops fixed
+        points).  No value, with a reason, when the break is not resolved.
+    ``"geometric-mean"``
         The channeling plateau ``V_c`` and bubbling plateau ``V_b`` are the geometric
         means of ``V_H`` over the channeling and the bubbling points (with ``phase``),
         or over the lowest and highest third in ``St`` (without).  The transition is the
@@ -378,7 +398,7 @@ def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="geometri
     stokes, V_H, V_H_err : array_like, shape (n,)
         ``St``, ``V_H`` [a^2] and its error at one ``u_inf``.
     phase : array_like of str, shape (n,), optional
-    method : {"geometric-mean", "steepest"}
+    method : {"hinge", "geometric-mean", "steepest"}
     n_mc : int
     seed : int
     condition : dict, optional
@@ -405,6 +425,8 @@ def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="geometri
     if len(st) < 2:
         res.reason = f"{len(st)} fluidized point(s) with V_H > 0; need >= 2"
         return res
+    if method == "hinge":
+        return _hinge_result(res, st, vh, ve)
     ls = np.log(st)
 
     def locate(v):
@@ -429,7 +451,8 @@ def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="geometri
         return x, i, None if x is not None else "V_H never crosses the plateau mean"
 
     if method not in ("geometric-mean", "steepest"):
-        raise ValueError(f"method must be 'geometric-mean' or 'steepest', got {method!r}")
+        raise ValueError(f"method must be 'hinge', 'geometric-mean' or 'steepest', "
+                         f"got {method!r}")
     x0, i0, why = locate(vh)
     if x0 is None:
         res.reason = why or "V_H does not rise with St"
@@ -485,7 +508,7 @@ def _round(v):
 
 
 def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
-            transition_method="geometric-mean", min_points=3, aggregate=True):
+            transition_method="hinge", min_points=3, aggregate=True):
     """All fits of the paper on a summary table (one row per run).
 
     Reference conditions follow the paper's figures: ``u_c``, ``A_E``, ``epsilon``,
@@ -504,7 +527,7 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
     stokes_ref, flow_ref : float
     energy_method : {"fluidized", "piecewise"}
         See :func:`fit_energy_flow`.
-    transition_method : {"geometric-mean", "steepest"}
+    transition_method : {"hinge", "geometric-mean", "steepest"}
     min_points : int
         Points a reference condition needs (default 3, one more than two parameters).
     aggregate : bool

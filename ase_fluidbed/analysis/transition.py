@@ -1,0 +1,154 @@
+"""The channel--bubble transition on one ``u_inf`` line, from ``V_H(St)`` (paper Sec. III A).
+
+The paper's operational definition (Sec. III A, Fig. 6): "We expect that V_H is small in
+the channeling phase and large in the bubbling phase ... for u_inf = 0.3 the transition
+is observed around St = 5".  Along a line of fixed ``u_inf`` the measured ``V_H(St)``
+has that shape -- a plateau at small ``St`` and a power-law rise beyond -- while ``V_H``
+also grows steeply with ``u_inf`` at fixed ``St``, so one threshold on ``V_H`` over the
+whole grid cannot separate the phases.  The transition is therefore located line by
+line, by a *hinge* (broken-line) fit in log--log coordinates,
+
+    ln V_H = c + b * max(0, ln St - ln St*),                                    (H)
+
+plateau ``c`` for ``St < St*`` and slope ``b`` above.  For each trial ``ln St*`` the
+model is linear in ``(c, b)``; weighted least squares (weights ``1/sigma_ln^2``,
+``sigma_ln = V_H_err / V_H``) gives ``chi2(ln St*)``, minimized on a fine grid of
+``ln St*`` with at least two points on each side of the break.
+
+A break is *supported* when the hinge beats the straight line ``ln V_H = c + b ln St``
+(the same number of points, one parameter fewer) by an F-test at ``p < P_BREAK``
+(residual variance from the hinge fit, so error bars that are too small do not make
+every kink significant) and the rise is resolved, ``b > 3 sigma_b``.  The error of
+``ln St*`` is the half-width of the profile interval ``chi2(ln St*) <= chi2_min + s^2``,
+``s^2 = max(1, chi2_min / dof)`` (Birge-scaled Delta chi2 = 1), combined in quadrature
+with the grid resolution ``Delta ln St / sqrt(12)`` of the two simulated ``St`` that
+bracket the break: eq. (H) interpolates between them by assuming the rise continues
+straight down to the plateau, which the points do not test.
+
+Units: ``St`` dimensionless, ``V_H`` in ``a^2``.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+#: F-test level below which the hinge is preferred to a straight line.
+P_BREAK = 0.01
+
+#: Points a line needs: two on each side of the break and one degree of freedom.
+MIN_LINE_POINTS = 5
+
+#: Relative error assumed for ``V_H`` where a point has none (blocking failed).
+DEFAULT_REL_ERR = 0.3
+
+
+class HingeFit(NamedTuple):
+    """Result of :func:`hinge_fit` (NaN fields where ``reason`` says why)."""
+
+    st_transition: float
+    """``St*`` of eq. (H)."""
+    sigma_ln: float
+    """Error of ``ln St*`` (profile half-width and grid resolution in quadrature)."""
+    plateau: float
+    """``exp(c)``: ``V_H`` [a^2] below ``St*``."""
+    slope: float
+    """``b = d ln V_H / d ln St`` above ``St*``."""
+    slope_err: float
+    chi2: float
+    dof: int
+    p_break: float
+    """F-test p-value of the hinge against a straight line (small: a break)."""
+    supported: bool
+    n_points: int
+    reason: str | None
+
+
+def _wls(X, y, w):
+    """Weighted least squares: coefficients, their covariance and chi2."""
+    A = X * np.sqrt(w)[:, None]
+    yy = y * np.sqrt(w)
+    coef, *_ = np.linalg.lstsq(A, yy, rcond=None)
+    r = yy - A @ coef
+    cov = np.linalg.pinv(A.T @ A)
+    return coef, cov, float(r @ r)
+
+
+def _nan(n, reason):
+    nan = float("nan")
+    return HingeFit(nan, nan, nan, nan, nan, nan, 0, nan, False, n, reason)
+
+
+def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
+    """Fit eq. (H) of the module docstring to one ``u_inf`` line.
+
+    Parameters
+    ----------
+    stokes : array_like, shape (n,)
+        ``St`` of the line's fluidized points (> 0).
+    V_H : array_like, shape (n,)
+        Variance of the centre-of-mass height [a^2] (> 0; others are dropped).
+    V_H_err : array_like, shape (n,), optional
+        Its errors; missing or non-positive ones get :data:`DEFAULT_REL_ERR` of ``V_H``.
+    n_grid : int
+        Trial values of ``ln St*`` between the second and the second-to-last point.
+
+    Returns
+    -------
+    HingeFit
+    """
+    from scipy.stats import f as f_dist
+
+    st = np.asarray(stokes, float).ravel()
+    vh = np.asarray(V_H, float).ravel()
+    ve = (np.full_like(vh, np.nan) if V_H_err is None
+          else np.broadcast_to(np.asarray(V_H_err, float), vh.shape))
+    ok = np.isfinite(st) & (st > 0) & np.isfinite(vh) & (vh > 0)
+    n = int(ok.sum())
+    if n < MIN_LINE_POINTS:
+        return _nan(n, f"{n} point(s) with V_H > 0; the hinge needs >= {MIN_LINE_POINTS}")
+    o = np.argsort(st[ok])
+    x, y = np.log(st[ok][o]), np.log(vh[ok][o])
+    rel = (ve[ok][o] / vh[ok][o])
+    rel = np.where(np.isfinite(rel) & (rel > 0), rel, DEFAULT_REL_ERR)
+    w = 1.0 / rel ** 2
+    if np.ptp(x) <= 0:
+        return _nan(n, "all points at one St")
+    # the break must leave two points on each side (a plateau and a rise of >= 2 points)
+    grid = np.linspace(x[1], x[-2], int(n_grid))
+    chi = np.empty(len(grid))
+    for k, xb in enumerate(grid):
+        X = np.column_stack([np.ones(n), np.clip(x - xb, 0.0, None)])
+        chi[k] = _wls(X, y, w)[2]
+    k = int(np.argmin(chi))
+    xb = float(grid[k])
+    X = np.column_stack([np.ones(n), np.clip(x - xb, 0.0, None)])
+    coef, cov, chi2 = _wls(X, y, w)
+    dof = n - 3
+    s2 = max(1.0, chi2 / dof)
+    inside = grid[chi <= chi2 + s2]
+    sigma_fit = max(0.5 * float(inside.max() - inside.min()), float(grid[1] - grid[0]))
+    j = int(np.clip(np.searchsorted(x, xb), 1, n - 1))
+    sigma_ln = math.hypot(sigma_fit, float(x[j] - x[j - 1]) / math.sqrt(12.0))
+    b, b_err = float(coef[1]), float(math.sqrt(cov[1, 1] * s2))
+    chi2_line = _wls(np.column_stack([np.ones(n), x]), y, w)[2]
+    if chi2_line <= 1e-12 * n:        # one power law fits exactly: nothing to break
+        p = 1.0
+    else:
+        F = max(chi2_line - chi2, 0.0) / max(chi2 / dof, 1e-300)
+        p = float(f_dist.sf(F, 1, dof))
+    supported = bool(p < P_BREAK and b > 3.0 * b_err)
+    reason = None
+    if not supported:
+        reason = (f"no resolved break: V_H(St) is as well described by one power law "
+                  f"(F-test p = {p:.2g})" if p >= P_BREAK else
+                  f"the rise above the break is not resolved (slope {b:.2g} +- {b_err:.2g})")
+    return HingeFit(float(math.exp(xb)), sigma_ln, float(math.exp(coef[0])), b, b_err,
+                    chi2, dof, p, supported, n, reason)
+
+
+def hinge_curve(fit, stokes):
+    """``V_H`` [a^2] of eq. (H) at ``stokes`` (shape of ``stokes``) for a :class:`HingeFit`."""
+    x = np.log(np.asarray(stokes, float))
+    return fit.plateau * np.exp(fit.slope * np.clip(x - math.log(fit.st_transition), 0.0, None))
