@@ -90,6 +90,34 @@ def plot_vh_lines(agg, grid):
     return fig
 
 
+def plot_epsilon_window(scan, paper=(0.113, 0.017)):
+    """epsilon of eq. (13) against the window ``T_s`` of the zero-frequency estimator,
+    from ``D_x`` and from the paper's ``D_x + D_z``
+    (:func:`ase_fluidbed.report_sections.epsilon_window_scan`), with the paper's value."""
+    if scan is None:
+        raise FileNotFoundError("no series.npz with D_window_* arrays at St = 10")
+    fig, axes = _figure(1, 1, size=(5.6, 4.0))
+    ax = axes[0, 0]
+    T = np.asarray(scan["lengths"], float)
+    for k, (key, lab) in enumerate((("x", "D_x"), ("x+z", "D_x + D_z (paper's estimator)"))):
+        v = np.array([np.nan if e is None else e for e in scan[key]["eps"]], float)
+        e = np.array([np.nan if x is None else x for x in scan[key]["err"]], float)
+        ax.errorbar(T * (1 + 0.03 * (2 * k - 1)), v, yerr=e, fmt="os"[k] + "-", ms=5,
+                    capsize=3, color=f"C{k}", label=f"ε from {lab}")
+    ax.axhspan(paper[0] - paper[1], paper[0] + paper[1], color="0.8", zorder=0,
+               label=f"paper: {paper[0]:g} ± {paper[1]:g}")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xscale("log")
+    ax.set_xticks(T)
+    ax.set_xticklabels([f"{t:g}" for t in T])
+    ax.minorticks_off()
+    ax.set_xlabel("segment length T_s  [a/U0]")
+    ax.set_ylabel("ε of μ_e ∝ exp(ε/u∞)  [U0]")
+    ax.set_title(f"eq. (13) at St = {scan['stokes']:g}", fontsize=9)
+    _legend(ax)
+    return fig
+
+
 def _series(points_dir, flow, stokes):
     """The series files of every seed of one point under ``points_dir``."""
     out = []

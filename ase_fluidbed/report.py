@@ -132,8 +132,9 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     """
     from . import __version__
 
-    from .report_sections import (claims, claims_section, classify_table, numerics_section,
-                                  phase_section, phases_record)
+    from .report_sections import (claims, claims_section, classify_table,
+                                  epsilon_window_scan, epsilon_window_section,
+                                  numerics_section, phase_section, phases_record)
 
     rd = Path(results_dir)
     t = read_table(rd / "summary.csv") if table is None else table
@@ -146,6 +147,8 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
                             energy_method=energy_method)
     verdicts = claims(fits, results, agg, flow_ref=flow_ref)
     fits["claims"] = verdicts
+    eps_scan = epsilon_window_scan(rd / "points", agg, stokes=stokes_ref)
+    fits["epsilon"]["by_window"] = eps_scan
     write_fits(rd, fits)
     figs = {}
     if figures:
@@ -153,7 +156,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         from .report_figures import structure_figures
 
         figs = make_figures(rd, t, fits)
-        figs.update(structure_figures(rd, t, grid, agg=agg))
+        figs.update(structure_figures(rd, t, grid, agg=agg, eps_scan=eps_scan))
 
     n = len(t.get("flow", []))
     status = np.asarray(t.get("status", np.array(["ok"] * n, object)), object)
@@ -211,8 +214,8 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
                              f"A_E = {_fmt(b['A_E'], b['A_E_err'])}" for b in by) + ".\n")
     bf = fits["st_transition"].get("by_flow") or []
     if bf:
-        L.append("Channel–bubble transition on every u∞ line (V_H(St) crossing the geometric "
-                 "mean of its channeling and bubbling plateaus): " + "; ".join(
+        L.append("Channel–bubble transition on every u∞ line (where V_H(St) leaves its "
+                 "plateau, hinge fit): " + "; ".join(
                      f"u∞ {b['flow']:g}: "
                      + (f"St = {_fmt(b['st_transition'], b['st_transition_err'])}"
                         if b["st_transition"] is not None else f"— ({b['reason']})")
@@ -222,6 +225,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     from .report_sections import diffusion_convergence_section
 
     L += diffusion_convergence_section(rd / "points", t)
+    L += epsilon_window_section(eps_scan, (PAPER["epsilon"]["value"], PAPER["epsilon"]["error"]))
     if numerics is not None:
         L += numerics_section(numerics)
     if figs:

@@ -19,12 +19,16 @@ CAPTIONS = {
                             "(blue) and distributor gap (green), a channeling point",
     "void_maps_bubbling": "Solid-fraction maps with the detected bubbles (red), channels "
                           "(blue) and distributor gap (green), a bubbling point",
+    "epsilon_window": "ε of μ_e ∝ exp(ε/u∞) (eq. 13, St = 10) against the segment length "
+                      "of the zero-frequency estimator, from D_x and from the paper's "
+                      "D_x + D_z",
     "diffusion_checks": "D_x (segment-averaged ω = 0 estimator) against the EinsteinMSD "
                         "slope, their σ-distance, and D_x(T_s) against the segment length",
 }
 
 
-def structure_figures(results_dir, table, grid, *, agg=None, fmt="png", dpi=110):
+def structure_figures(results_dir, table, grid, *, agg=None, eps_scan=None, fmt="png",
+                      dpi=110):
     """Draw the structure figures into ``results_dir/figures``.
 
     Parameters
@@ -36,6 +40,8 @@ def structure_figures(results_dir, table, grid, *, agg=None, fmt="png", dpi=110)
     grid : GridPhases
     agg : dict, optional
         The seed-aggregated table ``grid`` classified (for ``vh_lines``).
+    eps_scan : dict, optional
+        :func:`ase_fluidbed.report_sections.epsilon_window_scan` (for ``epsilon_window``).
 
     Returns
     -------
@@ -44,7 +50,8 @@ def structure_figures(results_dir, table, grid, *, agg=None, fmt="png", dpi=110)
     """
     from .plots import find_point
     from .plots_structure import (plot_bubble_distributions, plot_diffusion_checks,
-                                  plot_phase_features, plot_vh_lines, plot_void_maps)
+                                  plot_epsilon_window, plot_phase_features, plot_vh_lines,
+                                  plot_void_maps)
 
     rd = Path(results_dir)
     figdir = rd / "figures"
@@ -82,6 +89,7 @@ def structure_figures(results_dir, table, grid, *, agg=None, fmt="png", dpi=110)
             save(name, lambda p=p, uu=uu, ss=ss: plot_void_maps(
                 p, title=f"u∞ = {uu:g}, St = {ss:g}"), f"run used: u∞ = {uu:g}, St = {ss:g}")
     save("diffusion_checks", lambda: plot_diffusion_checks(table, rd / "points"))
+    save("epsilon_window", lambda: plot_epsilon_window(eps_scan))
     return out
 
 

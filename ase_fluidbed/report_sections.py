@@ -292,3 +292,109 @@ def diffusion_convergence_section(points_dir, table):
            "coefficient comes from hops between rolls), so D_x is an upper bound and the "
            "EinsteinMSD slope over the window, lower still, is not converged either.\n"]
     return L
+
+
+def _window_series(points_dir, flow, stokes):
+    """``(lengths, Dx, Dx_err, Dz, Dz_err)`` of every seed of one point that has them."""
+    out = []
+    for f in sorted(Path(points_dir).glob(f"u{flow:g}_St{stokes:g}_seed*/series.npz")):
+        with np.load(f) as z:
+            if "D_window_x" in z.files:
+                out.append(tuple(np.asarray(z[k], float) for k in (
+                    "D_window_length", "D_window_x", "D_window_x_err", "D_window_z",
+                    "D_window_z_err")))
+    return out
+
+
+def _seed_mean(values, errors):
+    """Mean over seeds; error the larger of the propagated one and the seed scatter."""
+    v, e = np.asarray(values, float), np.asarray(errors, float)
+    prop = np.sqrt(np.sum(e ** 2, axis=0)) / len(v)
+    if len(v) < 2:
+        return v[0], prop
+    return v.mean(axis=0), np.maximum(prop, v.std(axis=0, ddof=1) / np.sqrt(len(v)))
+
+
+def epsilon_window_scan(points_dir, agg, *, stokes=10.0):
+    """epsilon of eq. (13) against the window of the zero-frequency estimator.
+
+    For every fluidized point at ``stokes`` the ``D_window_*`` arrays of its seeds'
+    ``series.npz`` (:func:`ase_fluidbed.analysis.transport.zero_frequency_scan`) give
+    ``D_x(T_s)`` and ``D_z(T_s)``; ``mu_e = u_inf / D`` is fitted to ``A exp(eps/u_inf)``
+    (:func:`ase_fluidbed.analysis.fits.fit_arrhenius`) at every ``T_s`` with
+    ``D = D_x`` (the unbounded component, what the fits use) and with ``D = D_x + D_z``
+    (the paper's ``(1/2)|U~(0)|^2`` of the vector velocity, whose ``z`` part depends on
+    the window).
+
+    Returns
+    -------
+    dict or None
+        ``{"stokes", "flows", "lengths", "x": {"eps", "err"}, "x+z": {"eps", "err"}}``
+        (lists over ``lengths``); None when no point has the arrays.
+    """
+    from .analysis.fits import fit_arrhenius
+    from .analysis.phases import FLUIDIZED
+
+    flow = np.asarray(agg["flow"], float)
+    st = np.asarray(agg["stokes"], float)
+    ph = np.asarray(agg["phase"], dtype=object)
+    pts = []
+    for u in sorted(flow[np.isclose(st, stokes) & np.isin(ph, FLUIDIZED)]):
+        seeds = _window_series(points_dir, u, stokes)
+        if seeds and all(np.array_equal(s[0], seeds[0][0]) for s in seeds):
+            dx, dxe = _seed_mean([s[1] for s in seeds], [s[2] for s in seeds])
+            dz, dze = _seed_mean([s[3] for s in seeds], [s[4] for s in seeds])
+            pts.append((u, seeds[0][0], dx, dxe, dz, dze))
+    if len(pts) < 3:
+        return None
+    lengths = pts[0][1]
+    pts = [p for p in pts if np.array_equal(p[1], lengths)]
+    if len(pts) < 3 or not len(lengths):
+        return None
+    u = np.array([p[0] for p in pts])
+    out = {"stokes": float(stokes), "flows": u.tolist(), "lengths": lengths.tolist(),
+           "x": {"eps": [], "err": []}, "x+z": {"eps": [], "err": []}}
+    for j in range(len(lengths)):
+        for key, with_z in (("x", False), ("x+z", True)):
+            D = np.array([p[2][j] + (p[4][j] if with_z else 0.0) for p in pts])
+            De = np.array([math.hypot(p[3][j], p[5][j] if with_z else 0.0) for p in pts])
+            r = fit_arrhenius(u, u / D, u / D * De / D, param="eps")
+            out[key]["eps"].append(r.params.get("eps"))
+            out[key]["err"].append(r.errors.get("eps"))
+    return out
+
+
+def epsilon_window_section(scan, paper=(0.113, 0.017)):
+    """Markdown: :func:`epsilon_window_scan` as a table with where it meets the paper."""
+    head = "## ε and the window of the D_p estimator\n"
+    if scan is None:
+        return [head, "No point at St = 10 has the `D_window_*` arrays in its series.npz.\n"]
+    L = [head,
+         "The paper's D_p = ½⟨|Ũ(ω = 0)|²⟩ sums the components of U over its window ΔT, "
+         "which it does not state. z is bounded, so its zero-frequency power depends on "
+         "the window: it grows while the window is shorter than the time a sphere takes to "
+         "cross the bed and falls as 1/T beyond. Below, ε of eq. (13) fitted at St = "
+         f"{scan['stokes']:g} over u∞ = {', '.join(f'{u:g}' for u in scan['flows'])} with "
+         "Bartlett segments of length T_s, from D_x alone (what the fits above use) and "
+         "from the paper's vector estimator D_x + D_z (`figures/epsilon_window.png`).\n",
+         "| T_s [a/U0] | ε from D_x | ε from D_x + D_z (paper's estimator) |",
+         "|---|---|---|"]
+    near = {"x": [], "x+z": []}
+    for j, T in enumerate(scan["lengths"]):
+        cells = []
+        for key in ("x", "x+z"):
+            v, e = scan[key]["eps"][j], scan[key]["err"][j]
+            cells.append(_num(v, e))
+            if v is not None and e is not None and abs(v - paper[0]) <= 2 * math.hypot(
+                    e, paper[1]):
+                near[key].append(T)
+        L.append(f"| {T:g} | {cells[0]} | {cells[1]} |")
+
+    def where(key):
+        ts = near[key]
+        return ("at T_s = " + ", ".join(f"{t:g}" for t in ts) + " a/U0") if ts else \
+            "at no T_s"
+
+    L.append(f"\nThe paper's ε = {paper[0]:g} ± {paper[1]:g} is met (within 2 combined σ) "
+             f"by the vector estimator {where('x+z')}, and by D_x {where('x')}.\n")
+    return L

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from ase_fluidbed.analysis.transport import (diffusion_by_component, segment_diffusion,
-                                             segment_length_scan, velocity_correlation_time)
+                                             segment_length_scan, velocity_correlation_time,
+                                             zero_frequency_scan)
 
 
 def ou_run(seed=0, n=64, frames=20001, dt=0.5, tau=2.0, sigma=0.5, k_z=0.05):
@@ -64,6 +65,24 @@ def test_bounded_component_vanishes_with_the_segment_length():
     # <dz^2> -> 2 Var(z) = 2 * 0.2 / 0.05 = 8 a^2 for long segments: D_z = 8 / (2 T_s)
     np.testing.assert_allclose(d[:2], 8.0 / (2 * lengths[:2]), rtol=0.25)
     assert d[0] < d[1] < d[2]
+
+
+def test_zero_frequency_scan_at_fixed_lengths():
+    t, x, u = ou_run(seed=5)
+    L, d, e = zero_frequency_scan(t, x, lengths=(1.0, 100.0, 400.0, 2000.0, 6000.0))
+    # 1 a/U0 is two frames of 0.5: kept; 6000 a/U0 leaves one segment of the 10000: dropped
+    np.testing.assert_array_equal(L, [1.0, 100.0, 400.0, 2000.0])
+    assert d.shape == e.shape == (2, 4)
+    # x: the OU process's D = sigma^2 tau = 0.5 once T_s >> tau (bias -tau/T_s); at
+    # 2000 a/U0 five segments leave the error itself too uncertain for a 3-sigma test
+    for j in (1, 2):
+        want = 0.5 * (1 - (2.0 / L[j]) * (1 - np.exp(-L[j] / 2.0)))
+        assert abs(d[0, j] - want) < 3 * e[0, j] + 0.01
+    # z: bounded, 2 Var(z) / (2 T_s) = 8 / (2 T_s) once T_s >> 1/k_z = 20
+    np.testing.assert_allclose(d[1, 2:], 8.0 / (2 * L[2:]), rtol=0.3)
+    # and each entry is segment_diffusion at that length
+    r = segment_diffusion(t, x, component=2, segment_length=100.0)
+    assert d[1, 1] == r.D and e[1, 1] == r.error
 
 
 def test_drift_is_removed_and_components_keyed():

@@ -44,9 +44,11 @@ def test_report_fits_and_figures(sweep_dir):
     # the synthetic bed has u_c = 0.1, A_E = 1
     assert abs(fits["u_c"]["value"] - 0.1) < 4 * fits["u_c"]["error"] + 0.01
     figs = sorted(p.name for p in (sweep_dir / "figures").iterdir())
-    assert len(figs) == len(plots.FIGURES) + len(report_figures.CAPTIONS) - 1
+    # 40 a/U0 runs: no bubble track and no window long enough for the epsilon scan
+    missing = {"bubble_distributions", "epsilon_window"}
+    assert len(figs) == len(plots.FIGURES) + len(report_figures.CAPTIONS) - len(missing)
     for name in (*plots.FIGURES, *report_figures.CAPTIONS):
-        if name != "bubble_distributions":
+        if name not in missing:
             assert f"figures/{name}.png" in text
     # the synthetic spheres move independently: no bubble is ever tracked, and the
     # report says why the figure is missing instead of drawing an empty one
@@ -113,3 +115,29 @@ def test_snapshot_panels_share_their_axes(tmp_path):
     lims = {ax.get_ylim() for ax in fig.axes}
     assert len(lims) == 1 and lims.pop()[1] >= pos[..., 2].max()
     assert {ax.get_aspect() for ax in fig.axes} == {1.0}
+
+
+def test_epsilon_window_scan_recovers_a_known_epsilon(tmp_path):
+    from ase_fluidbed.report_sections import epsilon_window_scan, epsilon_window_section
+
+    # D_x = u exp(-eps/u) / A gives mu_e = A exp(eps/u) with eps = 0.1; D_z = 0 at the
+    # longest window and D_z = u at the shortest, which changes the vector estimator only
+    flows, lengths = [0.15, 0.2, 0.3, 0.4, 0.6], np.array([25.0, 400.0])
+    for u in flows:
+        for seed in (0, 1):
+            d = tmp_path / f"u{u:g}_St10_seed{seed}"
+            d.mkdir()
+            dx = np.full(2, u * np.exp(-0.1 / u) / 2.0) * (1 + 0.01 * (seed - 0.5))
+            np.savez(d / "series.npz", D_window_length=lengths, D_window_x=dx,
+                     D_window_x_err=0.01 * dx, D_window_z=np.array([u, 0.0]),
+                     D_window_z_err=np.array([0.01 * u, 0.0]))
+    agg = {"flow": np.array(flows + [0.05]), "stokes": np.full(6, 10.0),
+           "phase": np.array(["bubbling"] * 5 + ["fixed"], dtype=object)}
+    scan = epsilon_window_scan(tmp_path, agg)
+    assert scan["lengths"] == [25.0, 400.0] and scan["flows"] == flows
+    assert scan["x"]["eps"] == pytest.approx([0.1, 0.1], abs=1e-6)
+    assert scan["x+z"]["eps"][1] == pytest.approx(0.1, abs=1e-6)
+    assert scan["x+z"]["eps"][0] < 0.05        # D_z = u flattens mu_e
+    text = "\n".join(epsilon_window_section(scan, (0.1, 0.01)))
+    assert "by the vector estimator at T_s = 400 a/U0, and by D_x at T_s = 25, 400" in text
+    assert epsilon_window_scan(tmp_path / "none", agg) is None

@@ -24,7 +24,7 @@ from .phases import classify_phase
 from .diffusion import effective_viscosity, msd_diffusion, zero_frequency_diffusion
 from .statistics import non_gaussian_parameter
 from .trajectory import as_trajectory, components_name, inplane_components
-from .transport import diffusion_by_component, segment_length_scan
+from .transport import diffusion_by_component, segment_length_scan, zero_frequency_scan
 from .windows import (energy_series, given_window, height_series, height_variance,
                       regular_window, window_average)
 
@@ -262,7 +262,11 @@ def summarize_run(source, flow, stokes, *, seed=None, window=None, window_kwargs
                                        remove_drift=remove_drift) if seg else None
         except ValueError:          # a window too short for 64 segments
             scan = None
-        _write_series(series_path, t, E, H, seg, vstats, scan)
+        window_scan = None
+        if seg and {"x", "z"} <= set(seg):
+            window_scan = zero_frequency_scan(t[sl], tr.positions[sl], mob, components=(0, 2),
+                                              remove_drift=remove_drift)
+        _write_series(series_path, t, E, H, seg, vstats, scan, window_scan)
     return out
 
 
@@ -296,19 +300,30 @@ def _void_summary(t, tr, mob, comps, interval):
                                      float(tr.box[0]), bottom=bottom)
 
 
-def _write_series(path, t, E, H, seg, vstats, scan=None):
+def _write_series(path, t, E, H, seg, vstats, scan=None, window_scan=None):
     arrays = {"t": np.asarray(t, np.float32), "E": np.asarray(E, np.float32),
               "H": np.asarray(H, np.float32)}
     for k, v in seg.items():
         arrays[f"D_{k}_segments"] = np.asarray(v.per_segment, np.float64)
     if scan is not None:
         arrays["D_scan_length"], arrays["D_scan_x"], arrays["D_scan_x_err"] = scan
+    if window_scan is not None:
+        arrays.update(window_scan_arrays(*window_scan))
     for k in VOID_ARRAYS if vstats else ():
         v = np.asarray(vstats[k])
         arrays[f"void_{k}"] = v.astype(np.float32) if v.dtype.kind == "f" else v
     tmp = os.fspath(path) + f".tmp-{os.getpid()}.npz"
     np.savez_compressed(tmp, **arrays)
     os.replace(tmp, path)
+
+
+def window_scan_arrays(lengths, D, errors):
+    """Series-file arrays of :func:`~ase_fluidbed.analysis.transport.zero_frequency_scan`
+    (components x and z): ``D_window_length`` [a/U0], ``D_window_x``, ``D_window_x_err``,
+    ``D_window_z``, ``D_window_z_err`` [a U0]."""
+    return {"D_window_length": np.asarray(lengths, np.float64),
+            "D_window_x": D[0], "D_window_x_err": errors[0],
+            "D_window_z": D[1], "D_window_z_err": errors[1]}
 
 
 def table_columns(rows):

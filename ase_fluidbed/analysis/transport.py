@@ -245,3 +245,53 @@ def segment_length_scan(times, positions, mobile=None, *, component=0,
             for n in n_segments]
     return (np.array([r.segment_length for r in rows]), np.array([r.D for r in rows]),
             np.array([r.error for r in rows]))
+
+
+#: Segment lengths [a/U0] of :func:`zero_frequency_scan`: from a few velocity
+#: correlation times up to a fifth of a 4000 a/U0 window.
+SCAN_LENGTHS = (25.0, 50.0, 100.0, 200.0, 400.0, 800.0)
+
+
+def zero_frequency_scan(times, positions, mobile=None, *, lengths=SCAN_LENGTHS,
+                        components=(0, 2), remove_drift="com"):
+    """The paper's zero-frequency estimator per component at fixed segment lengths.
+
+    The paper's ``D_p = (1/2)(1/N_M) sum_alpha |U~^alpha(0)|^2`` (Sec. III B, the
+    equation after eq. 12) sums the components of ``U``, and its window is the run's
+    ``Delta T``, which the paper does not state.  For the bounded ``z`` the value depends
+    on that window (module docstring), and so does everything fitted to ``D_p``
+    (``mu_e``, eq. 13).  This returns the Bartlett estimate of each component at
+    absolute segment lengths ``T_s`` so a report can show that dependence: the paper's
+    vector estimator at window ``T_s`` is ``D_x + D_z`` there (planar bed).
+
+    Parameters
+    ----------
+    times : array_like, shape (T,)
+        [a/U0], equally spaced.
+    positions : array_like, shape (T, N, 3)
+        Unwrapped centres [a].
+    mobile : array_like of bool, shape (N,), optional
+    lengths : sequence of float
+        ``T_s`` [a/U0]; those that leave fewer than two segments are dropped.
+    components : sequence of int
+    remove_drift : {"com", None}
+
+    Returns
+    -------
+    lengths : ndarray, shape (k,)
+        The segment lengths used [a/U0].
+    D, errors : ndarray, shape (len(components), k)
+        :func:`segment_diffusion` estimates [a U0] and their segment-scatter errors.
+    """
+    t = np.asarray(times, float)
+    span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    dt = span / (len(t) - 1) if len(t) > 1 else 0.0
+    used = [float(L) for L in lengths if dt > 0 and 2 <= round(L / dt) and 2 * L <= span]
+    D = np.full((len(components), len(used)), np.nan)
+    E = np.full_like(D, np.nan)
+    for j, L in enumerate(used):
+        for i, c in enumerate(components):
+            r = segment_diffusion(t, positions, mobile, component=c, segment_length=L,
+                                  remove_drift=remove_drift)
+            D[i, j], E[i, j] = r.D, r.error
+    return np.array(used), D, E
