@@ -57,7 +57,8 @@ def classify_table(table, *, band=1.0):
 
 def _hinge_dict(h):
     return {"st_transition": h.st_transition, "sigma_ln": h.sigma_ln, "plateau": h.plateau,
-            "slope": h.slope, "slope_err": h.slope_err, "chi2": h.chi2, "dof": h.dof,
+            "slope": h.slope, "slope_err": h.slope_err, "first_rising": h.first_rising,
+            "chi2": h.chi2, "dof": h.dof,
             "p_break": h.p_break, "supported": h.supported, "n_points": h.n_points,
             "reason": h.reason}
 

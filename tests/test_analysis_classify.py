@@ -88,6 +88,7 @@ def test_hinge_fit_recovers_the_break_and_its_error():
     assert np.median(np.abs(zs)) > 0.05
     exact = hinge_fit(STOKES, [max(s, ST_STAR) for s in STOKES], 0.05)
     assert exact.st_transition == pytest.approx(ST_STAR, rel=0.02)
+    assert exact.first_rising == 5.0
 
 
 def test_one_power_law_or_a_flat_line_has_no_break():

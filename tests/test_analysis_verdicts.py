@@ -58,6 +58,9 @@ def test_energy_peak_against_transition():
 def test_transition_and_height_and_ch_claims():
     t = V.transition_near({"value": 5.0 * np.exp(0.1), "error": 5.0 * np.exp(0.1) * 0.3})
     assert t["sigma"] == pytest.approx(0.1 / 0.3) and t["verdict"] == "reproduced"
+    onset = V.transition_near({"value": 2.0, "error": 0.5, "condition": {"first_rising": 5.0}})
+    assert onset["verdict"] == "differs" and "first simulated St on the rise is 5" in \
+        onset["reason"]
     st = np.array([0.1, 0.5, 1, 2, 5, 10])
     ph = np.array(["channeling"] * 4 + ["bubbling"] * 2, object)
     flat = V.height_flat_in_channeling(st, [21.0, 21.1, 20.9, 21.0, 24, 26], [0.1] * 6, ph)

@@ -356,6 +356,7 @@ def _hinge_result(res, st, vh, ve):
     h = hinge_fit(st, vh, ve)
     res.condition.update({"plateau": _f(h.plateau), "slope": _f(h.slope),
                           "slope_err": _f(h.slope_err), "p_break": _f(h.p_break),
+                          "first_rising": _f(h.first_rising),
                           "sigma_ln": _f(h.sigma_ln)})
     res.chi2, res.dof = h.chi2, h.dof
     if not h.supported:

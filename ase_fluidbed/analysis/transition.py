@@ -56,6 +56,8 @@ class HingeFit(NamedTuple):
     slope: float
     """``b = d ln V_H / d ln St`` above ``St*``."""
     slope_err: float
+    first_rising: float
+    """The smallest simulated ``St`` above ``St*`` (the first point on the rise)."""
     chi2: float
     dof: int
     p_break: float
@@ -77,7 +79,7 @@ def _wls(X, y, w):
 
 def _nan(n, reason):
     nan = float("nan")
-    return HingeFit(nan, nan, nan, nan, nan, nan, 0, nan, False, n, reason)
+    return HingeFit(nan, nan, nan, nan, nan, nan, nan, 0, nan, False, n, reason)
 
 
 def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
@@ -144,8 +146,9 @@ def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
         reason = (f"no resolved break: V_H(St) is as well described by one power law "
                   f"(F-test p = {p:.2g})" if p >= P_BREAK else
                   f"the rise above the break is not resolved (slope {b:.2g} +- {b_err:.2g})")
+    first = float(st[ok][o][x > xb].min())
     return HingeFit(float(math.exp(xb)), sigma_ln, float(math.exp(coef[0])), b, b_err,
-                    chi2, dof, p, supported, n, reason)
+                    first, chi2, dof, p, supported, n, reason)
 
 
 def hinge_curve(fit, stokes):

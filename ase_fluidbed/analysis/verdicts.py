@@ -176,9 +176,16 @@ def transition_near(entry, paper_st=5.0):
                       entry.get("reason") or "no error")
     sig_ln = e / v
     z = math.log(v / paper_st) / sig_ln
+    why = (f"ln(St*/5) = {math.log(v / paper_st):+.2f} against sigma_ln = {sig_ln:.2f} "
+           "(the paper gives no error)")
+    first = (entry.get("condition") or {}).get("first_rising")
+    if first is not None:
+        # the hinge gives the onset of the rise; a reader of V_H on a grid of St calls the
+        # first point of intermediate V_H the transition: say which point that is
+        why += (f"; St* is the onset of the V_H rise, the first simulated St on the rise "
+                f"is {first:g}")
     return _claim("transition near St = 5 (u = 0.3)", paper_st, v, e, z, _verdict_sigma(z),
-                  f"ln(St*/5) = {math.log(v / paper_st):+.2f} against sigma_ln = "
-                  f"{sig_ln:.2f} (the paper gives no error)")
+                  why)
 
 
 def height_flat_in_channeling(stokes, H_mean, H_err, phase):
