@@ -163,7 +163,8 @@ def _resolved(args):
 
 
 def _cmd_sweep(args):
-    from .sweep import FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN, grid, run_sweep
+    from .sweep import (FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN,
+                        full_grid_points, grid, run_sweep)
 
     run = dict(QUICK_RUN if args.grid == "quick" else FULL_RUN)
     for key in ("total_time", "sample_interval"):
@@ -171,18 +172,19 @@ def _cmd_sweep(args):
             run[key] = getattr(args, key)
     preset, extra = _resolved(args)
     run["dt"] = preset.timestep
+    seeds = args.seeds or [0]
     if args.flows or args.stokes_values:
-        points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, args.seeds)
+        points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, seeds)
     elif args.grid == "quick":
-        points = [(u, st, sd) for u, st in QUICK_POINTS for sd in args.seeds]
+        points = [(u, st, sd) for u, st in QUICK_POINTS for sd in seeds]
+    elif args.seeds:
+        points = grid(PAPER_FLOWS, PAPER_STOKES, seeds)
     else:
-        points = grid(PAPER_FLOWS, PAPER_STOKES, args.seeds)
+        points = full_grid_points()
     knobs = {**preset.simulate_knobs(), **extra}
     if args.scene != "paper_bed":
         knobs["scene"] = args.scene
     simulate = None
-    if args.synthetic:
-        from .sweep import synthetic_simulate_point as simulate
     if args.out is None:
         args.out = "results/paper_quick" if args.grid == "quick" else "results/paper_full"
     print(f"{len(points)} points x {run['total_time']:g} a/U0 -> {args.out} (preset "
@@ -223,7 +225,11 @@ def _cmd_analyse(args):
 def _cmd_report(args):
     from .report import write_report
 
-    print(write_report(args.results, figures=not args.no_figures))
+    numerics = args.numerics
+    if numerics is None:
+        default = Path("benchmarks") / "results" / "bench_throughput.json"
+        numerics = default if default.exists() else None
+    print(write_report(args.results, figures=not args.no_figures, numerics=numerics))
     return 0
 
 
@@ -342,6 +348,10 @@ def _cmd_velocities(args):
     from .scenes import get_scene
     from .spheres import fixed_mask
 
+    for flag, value in (("--stokes", args.stokes), ("--integrator", args.integrator)):
+        if value is not None:
+            raise ValueError(f"{flag} does not enter the terminal velocities of eq. (2) "
+                             "(they depend on positions and the flow only); drop it")
     atoms = get_scene(args.scene, seed=args.seed, progress=True)
     preset, extra = _resolved(args)
     args.flow, args.stokes, system = _point(args)
@@ -490,7 +500,9 @@ def build_parser():
                    help="explicit u_inf values [U0] (with --stokes-values: their product)")
     w.add_argument("--stokes-values", type=float, nargs="+", default=None,
                    help="explicit St values")
-    w.add_argument("--seeds", type=int, nargs="+", default=[0], help="bed seeds")
+    w.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="bed seeds (default: 0; the full grid: 0, 1, 2 on the lines of "
+                        "the paper's figures and 0 elsewhere, sweep.full_grid_points)")
     w.add_argument("--total-time", type=float, default=None,
                    help="run length per point [a/U0] (quick 2000, full 5000)")
     w.add_argument("--dt", type=float, default=None,
@@ -507,8 +519,6 @@ def build_parser():
     w.add_argument("--report", action="store_true", help="then write fits, figures, report")
     w.add_argument("--out", default=None,
                    help="sweep folder (default results/paper_quick or results/paper_full)")
-    w.add_argument("--synthetic", action="store_true",
-                   help="the synthetic stand-in simulation (a pipeline test, not physics)")
     w.set_defaults(func=_cmd_sweep)
     a = sub.add_parser("analyse", aliases=["analyze"],
                        help="observables with errors of one trajectory (paper Sec. III)",
@@ -522,11 +532,16 @@ def build_parser():
     a.add_argument("--no-msd", action="store_true", help="skip the EinsteinMSD cross-check")
     a.add_argument("--out", default=None, help="summary JSON (default: next to the trajectory)")
     a.set_defaults(func=_cmd_analyse)
-    rp = sub.add_parser("report", help="fits, the paper's figures and report.md of a sweep",
+    rp = sub.add_parser("report", help="phases, fits, verdicts, figures and report.md of a "
+                                       "sweep",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    rp.add_argument("results", nargs="?", default="results/paper_quick",
+    rp.add_argument("results", nargs="?", default="results/paper_full",
                     help="sweep folder with summary.csv")
     rp.add_argument("--no-figures", action="store_true", help="fits and table only")
+    rp.add_argument("--numerics", default=None,
+                    help="bench_throughput.json to quote (lubrication range, fast vs paper "
+                         "at the corners); default benchmarks/results/bench_throughput.json "
+                         "when it exists")
     rp.set_defaults(func=_cmd_report)
     vw = sub.add_parser("view", help="open a run in ase gui, looking at the bed's x-z plane",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)

@@ -184,7 +184,7 @@ def plot_phase_diagram(table, fits=None):
 
 # ---------------------------------------------------------------- snapshots
 def _traj(source, frames=None):
-    from .analysis.timeseries import Trajectory, as_trajectory, load_trajectory
+    from .analysis.trajectory import Trajectory, as_trajectory, load_trajectory
 
     if isinstance(source, (str, os.PathLike)):
         return load_trajectory(source, frames=frames)
@@ -198,7 +198,7 @@ def _traj(source, frames=None):
 
 
 def _times_in(path_or_traj):
-    from .analysis.timeseries import as_trajectory
+    from .analysis.trajectory import as_trajectory
 
     if isinstance(path_or_traj, (str, os.PathLike)):
         import h5py
@@ -312,7 +312,7 @@ def plot_energy_time(source, window=None, *, title=None):
     window : Window, optional
         Default: :func:`~ase_fluidbed.analysis.timeseries.regular_window`.
     """
-    from .analysis.timeseries import energy_series, regular_window, smooth_series
+    from .analysis.windows import energy_series, regular_window, smooth_series
 
     if isinstance(source, tuple) and len(source) == 2:
         t, E = (np.asarray(a, float) for a in source)
@@ -385,7 +385,9 @@ def plot_energy_flow(table, fits=None, *, stokes=None, error="err"):
 
 def plot_vh_stokes(table, fits=None, *, flow=None):
     """Fig. 6: ``V_H(St)`` at ``u_inf`` = ``flow`` (default 0.3) with the transition
-    ``St`` and the two plateaus."""
+    ``St`` (shaded: its error) and the hinge fit of
+    :func:`ase_fluidbed.analysis.transition.hinge_fit` (or the two plateaus of the
+    geometric-mean method)."""
     flow = flow or _ref(fits, "st_transition", "flow", 0.3)
     fig, ax, x = _vs(table, "stokes", "V_H", "V_H_err", flow=flow, logx=True, logy=True,
                      xlabel=r"$St$", ylabel=r"$V_H$  [$a^2$]", title="Fig. 6")
@@ -393,6 +395,13 @@ def plot_vh_stokes(table, fits=None, *, flow=None):
     if v is not None:
         ax.axvline(v, color="k", ls="--", lw=1, label=f"transition St = {_fmt(v, e)}")
         c = fits["st_transition"].get("condition", {})
+        if c.get("sigma_ln"):
+            ax.axvspan(v * np.exp(-c["sigma_ln"]), v * np.exp(c["sigma_ln"]), color="0.85",
+                       zorder=0)
+        if c.get("plateau") and c.get("slope") is not None:
+            xx = np.geomspace(np.nanmin(x), np.nanmax(x), 200)
+            ax.plot(xx, c["plateau"] * (np.maximum(xx, v) / v) ** c["slope"], "k-", lw=1,
+                    label=rf"hinge: slope {_fmt(c['slope'], c.get('slope_err'))}")
         if c.get("threshold"):
             ax.axhline(c["threshold"], color="0.5", ls=":", lw=1,
                        label=r"$\sqrt{V_c V_b}$")
@@ -505,7 +514,7 @@ def plot_velocity_distribution(source, window=None, *, bins=60, title=None):
     """``P(U_x)`` over ``Delta T`` (Sec. III B), log scale, with the Gaussian of the
     same mean and ``C2`` and the value of ``C4/C2^2``."""
     from .analysis.statistics import non_gaussian_parameter, velocity_distribution
-    from .analysis.timeseries import energy_series, regular_window
+    from .analysis.windows import energy_series, regular_window
 
     tr = _traj(source)
     w = window or regular_window(tr.times, energy_series(tr.velocities, tr.mobile))

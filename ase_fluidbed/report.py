@@ -8,6 +8,8 @@
   "epsilon_prime", "C_H", "D_H"}``, each ``{"value", "error", "reason", ...}`` with
   ``value``/``error`` null and a ``reason`` when the fit is impossible on the points
   available;
+* ``results_dir/points.csv``: one row per ``(u_inf, St)``, seeds averaged, with the
+  grid's phase; ``results_dir/phases.json``: the phase cuts and every point's features;
 * ``results_dir/figures/*.png`` (:func:`ase_fluidbed.plots.make_figures`);
 * ``results_dir/report.md``: the comparison table *quantity | paper | this run ± error
   | settings*, the methods, the ``D_p``/MSD cross-check, the figures, every point and
@@ -25,6 +27,8 @@ import numpy as np
 
 from .analysis.fits import FIT_KEYS, PAPER, fit_all
 from .analysis.summary import read_table
+from .io.records import atomic_write_text
+from .io.records import jsonable as _jsonable
 
 LABELS = {
     "u_c": ("u_c (eq. 6)", "U0"),
@@ -90,35 +94,21 @@ def _unique(t, col):
     return vals
 
 
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
-
-
 def write_fits(results_dir, fits):
     """Write ``fits.json`` atomically; returns its path."""
-    from .analysis.summary import atomic_write_text
-
     path = Path(results_dir) / "fits.json"
     atomic_write_text(path, json.dumps(_jsonable(fits), indent=1) + "\n")
     return path
 
 
 def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
-                 energy_method="fluidized", figures=True):
+                 energy_method="fluidized", figures=True, numerics=None):
     """Fit, plot and write ``report.md`` for a sweep folder.
 
     Parameters
     ----------
     results_dir : str or os.PathLike
-        Folder with ``summary.csv`` (e.g. ``results/paper_quick``).
+        Folder with ``summary.csv`` (e.g. ``results/paper_full``).
     table : dict, optional
         Summary table (default: read ``summary.csv``).
     stokes_ref, flow_ref : float
@@ -127,6 +117,13 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         How eq. (6) treats fixed-phase points (:func:`~ase_fluidbed.analysis.fits.fit_energy_flow`).
     figures : bool
         Draw the figures (default True).
+    numerics : str or os.PathLike, optional
+        ``bench_throughput.json`` whose lubrication-range and corner comparisons the
+        report quotes (default: none).
+
+    Phases are those of the grid (:func:`ase_fluidbed.report_sections.classify_table`):
+    ``summary.csv`` gets them in its ``phase`` column (the per-run criterion moves to
+    ``phase_run``) and ``phases.json`` the cuts they come from; the fits use them.
 
     Returns
     -------
@@ -135,16 +132,31 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     """
     from . import __version__
 
+    from .report_sections import (claims, claims_section, classify_table,
+                                  epsilon_window_scan, epsilon_window_section,
+                                  numerics_section, phase_section, phases_record)
+
     rd = Path(results_dir)
     t = read_table(rd / "summary.csv") if table is None else table
-    fits, _ = fit_all(t, stokes_ref=stokes_ref, flow_ref=flow_ref,
-                      energy_method=energy_method)
+    t, agg, grid = classify_table(t)
+    _restamp_phases(rd / "summary.csv", t)
+    atomic_write_text(rd / "phases.json",
+                      json.dumps(_jsonable(phases_record(agg, grid)), indent=1) + "\n")
+    _write_points(rd / "points.csv", agg)
+    fits, results = fit_all(t, stokes_ref=stokes_ref, flow_ref=flow_ref,
+                            energy_method=energy_method)
+    verdicts = claims(fits, results, agg, flow_ref=flow_ref)
+    fits["claims"] = verdicts
+    eps_scan = epsilon_window_scan(rd / "points", agg, stokes=stokes_ref)
+    fits["epsilon"]["by_window"] = eps_scan
     write_fits(rd, fits)
     figs = {}
     if figures:
         from .plots import make_figures
+        from .report_figures import structure_figures
 
         figs = make_figures(rd, t, fits)
+        figs.update(structure_figures(rd, t, grid, agg=agg, eps_scan=eps_scan))
 
     n = len(t.get("flow", []))
     status = np.asarray(t.get("status", np.array(["ok"] * n, object)), object)
@@ -171,6 +183,8 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
             f"{k.removeprefix('settings.run.')} = "
             f"{', '.join(_fmt_setting(v) for v in _unique(t, k)) or 'default'}"
             for k in run_cols) + ".\n")
+    L += claims_section(verdicts)
+    L += phase_section(agg, grid)
     L.append("## Paper vs this run\n")
     L.append("| quantity | paper | this run ± error | settings |")
     L.append("|---|---|---|---|")
@@ -198,8 +212,22 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         L.append("u_c and A_E at every St (eq. 6; the paper finds u_c independent of St): "
                  + "; ".join(f"St {b['stokes']:g}: u_c = {_fmt(b['u_c'], b['u_c_err'])}, "
                              f"A_E = {_fmt(b['A_E'], b['A_E_err'])}" for b in by) + ".\n")
+    bf = fits["st_transition"].get("by_flow") or []
+    if bf:
+        L.append("Channel–bubble transition on every u∞ line (where V_H(St) leaves its "
+                 "plateau, hinge fit): " + "; ".join(
+                     f"u∞ {b['flow']:g}: "
+                     + (f"St = {_fmt(b['st_transition'], b['st_transition_err'])}"
+                        if b["st_transition"] is not None else f"— ({b['reason']})")
+                     for b in bf) + ".\n")
     L += _methods(t)
     L += _msd_check(t)
+    from .report_sections import diffusion_convergence_section
+
+    L += diffusion_convergence_section(rd / "points", t)
+    L += epsilon_window_section(eps_scan, (PAPER["epsilon"]["value"], PAPER["epsilon"]["error"]))
+    if numerics is not None:
+        L += numerics_section(numerics)
     if figs:
         L.append("## Figures\n")
         for name, f in figs.items():
@@ -210,10 +238,58 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
                 L.append(f"- {f['caption']}: {f['note']}\n")
     L += _points(t)
     path = rd / "report.md"
-    from .analysis.summary import atomic_write_text
-
     atomic_write_text(path, "\n".join(L) + "\n")
     return path
+
+
+def _write_points(path, agg):
+    """``points.csv``: one row per (u_inf, St), seeds averaged (``n_seeds``), with the
+    grid's phase -- the numbers the fits and figures use."""
+    from .analysis.summary import SUMMARY_COLUMNS
+    from .io.records import write_table
+
+    n = len(agg.get("flow", []))
+    rows = [{k: (v[i].item() if isinstance(v[i], np.generic) else v[i])
+             for k, v in agg.items() if not k.startswith("settings.")} for i in range(n)]
+    write_table(rows, path, leading=("flow", "stokes", "n_seeds", "phase",
+                                     *[c for c in SUMMARY_COLUMNS
+                                       if c not in ("flow", "stokes", "seed", "phase")]))
+
+
+def _restamp_phases(path, table):
+    """Write the grid's ``phase`` (and the per-run ``phase_run``) into ``summary.csv``."""
+    import csv
+    import io
+
+    path = Path(path)
+    if not path.exists():
+        return
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    if not rows or "phase" not in rows[0]:
+        return
+    head, body = rows[0], rows[1:]
+    if "phase_run" not in head:
+        head = head[: head.index("phase") + 1] + ["phase_run"] + head[head.index("phase") + 1:]
+        body = [r[: rows[0].index("phase") + 1] + [r[rows[0].index("phase")]]
+                + r[rows[0].index("phase") + 1:] for r in body]
+    ip, ir = head.index("phase"), head.index("phase_run")
+    iu, isx, isd = head.index("flow"), head.index("stokes"), head.index("seed")
+    look = {(float(u), float(s), sd): (p, pr) for u, s, sd, p, pr in
+            zip(table["flow"], table["stokes"],
+                [str(_seed(x)) for x in table.get("seed", [None] * len(table["flow"]))],
+                table["phase"], table["phase_run"])}
+    for r in body:
+        try:
+            key = (float(r[iu]), float(r[isx]), str(_seed(float(r[isd]) if r[isd] else None)))
+        except ValueError:
+            continue
+        if key in look:
+            r[ip] = look[key][0] or ""
+            r[ir] = look[key][1] or ""
+    buf = io.StringIO()
+    csv.writer(buf).writerows([head] + body)
+    atomic_write_text(path, buf.getvalue())
 
 
 def _fmt_setting(v):
@@ -238,42 +314,62 @@ def _methods(t):
         "- **Errors of averages**: Flyvbjerg–Petersen blocking with the Lee et al. "
         "(2011) block-size rule (Ē, H̄, V_H); delete-one-block jackknife over 20 time "
         "blocks (C4/C2²); Ē's paper-style error bar is E_std in `summary.csv`.",
-        "- **D_p** (`analysis.timeseries.zero_frequency_diffusion`): "
-        "Ũ_c(0) = (1/√T)∫U_c dt over ΔT, D_p = (1/2d)(1/N_M)Σ_α Σ_c |Ũ_c^α(0)|² over "
-        f"the in-plane components ({first('components')}), so that MSD = 2 d D_p t; the "
-        "paper's literal sum is D_p_paper = d·D_p. The bed's centre-of-mass velocity is "
-        "subtracted. D_p_err = max(per-sphere scatter/√N_M, scatter over 8 sub-windows). "
-        "μ_e = u∞/D_p, error propagated from D_p.",
-        "- **Phases** (`analysis.phases`): fixed if Ē < "
-        f"{first('settings.analysis.phase.fixed_fraction', '0.01')}·u∞² (or < "
-        f"{first('settings.analysis.phase.fixed_floor', '1e-06')} U0²); otherwise bubbling if "
-        f"V_H ≥ {first('settings.analysis.phase.vh_threshold', '0.05')} a², else channeling.",
+        "- **D_p** (`analysis.transport`): the paper's zero-frequency estimator "
+        "|Ũ_c(0)|² = (∫U_c dt)²/T averaged Bartlett-style over 8 consecutive segments of "
+        "ΔT (T_s = ΔT/8, a few hundred a/U0: longer than the overshoot of the x "
+        "displacement by the convection rolls), per component: D_x (x periodic and "
+        "unbounded: a true diffusion coefficient) and D_z (z bounded by gravity: its ω = 0 "
+        "power falls as 1/T_s, reported at the same T_s, not used in fits). "
+        "D_p = D_x in a planar bed (the mean of the horizontal components in 3D); its "
+        "error is the scatter of the 8 segment values/√8. μ_e = u∞/D_p (eq. 11). The "
+        "single-window estimator of earlier reports is kept as D_p_window; D(T_s) at "
+        "T_s = ΔT/8 … ΔT/64 is in each point's series.npz. The bed's centre-of-mass "
+        f"velocity is subtracted. Components of the runs: {first('components')}.",
+        "- **Phases** (`analysis.classify`, section *Phases from structure*): cuts learned "
+        "from the grid's own distributions; the per-run criterion of `analysis.phases` "
+        "(V_H ≥ "
+        f"{first('settings.analysis.phase.vh_threshold', '0.05')} a²) is kept as "
+        "`phase_run` in `summary.csv`.",
+        "- **Voids** (`analysis.voids`): solid-fraction field on a 1 a grid (Gaussian "
+        "kernel 1.5 a), voids where φ < half the bed's modal φ, bubbles = closed voids of "
+        "≥ 2 disc areas off the distributor, channels = voids joining the freeboard to the "
+        "distributor; bubbles tracked frame to frame (1 a/U0) by nearest centroid.",
         "- **Fits** (`analysis.fits`): `curve_fit` with the point errors as σ "
         "(absolute), errors from the covariance inflated by √(χ²/dof) when > 1; eq. 6 on "
         "the fluidized points; Arrhenius fits on fluidized points; eq. 18 on bubbling "
-        "points (natural log); transition St where V_H crosses the geometric mean of its "
-        "channeling and bubbling plateaus (interpolated in log–log; error = Monte-Carlo "
-        "over V_H errors ⊕ grid spacing/√12 in ln St).\n",
+        "points (natural log); transition St* on each u∞ line where V_H(St) leaves its "
+        "plateau: the hinge fit ln V_H = c + b·max(0, ln St − ln St*) (`analysis.transition`"
+        "; error = Birge-scaled Δχ² = 1 profile ⊕ the bracketing grid step/√12 in ln St), "
+        "the same fit that classifies the fluidized points.\n",
     ]
 
 
 def _msd_check(t):
-    d, dm = (np.asarray(t.get(k, []), float) for k in ("D_p", "D_msd"))
-    de = np.asarray(t.get("D_p_err", []), float)
+    from .analysis.phases import FLUIDIZED
+
+    d, dm, de, dme = (np.asarray(t.get(k, []), float)
+                      for k in ("D_p", "D_msd", "D_p_err", "D_msd_err"))
     if not len(d) or not len(dm):
         return []
-    m = np.isfinite(d) & np.isfinite(dm) & (dm > 0) & (d > 0)
+    ph = np.asarray(t.get("phase", [None] * len(d)), dtype=object)
+    m = np.isfinite(d) & np.isfinite(dm) & (dm > 0) & (d > 0) & np.isin(ph, FLUIDIZED)
+    head = "## D_p against the EinsteinMSD slope\n"
     if not m.any():
-        return ["## D_p against the EinsteinMSD slope\n", "No point has both.\n"]
+        return [head, "No fluidized run has both.\n"]
     r = d[m] / dm[m]
-    pull = (d[m] - dm[m]) / de[m]
+    pull = (d[m] - dm[m]) / np.hypot(de[m], dme[m])
     pull = pull[np.isfinite(pull)]
-    return ["## D_p against the EinsteinMSD slope\n",
-            f"Over {int(m.sum())} points: D_p / D_msd median {np.median(r):.3g} "
-            f"(range {r.min():.3g}–{r.max():.3g}); (D_p − D_msd)/D_p_err median "
-            f"{np.median(pull) if len(pull) else float('nan'):.2g}. (D_msd: MDAnalysis "
-            "EinsteinMSD over ΔT, MSD = 2 d D t fitted between 10 % and 50 % of the longest "
-            "lag, centre-of-mass drift removed the same way.)\n"]
+    return [head,
+            f"Over {int(m.sum())} fluidized runs: D_p / D_msd median {np.median(r):.3g} "
+            f"(range {r.min():.3g}–{r.max():.3g}); (D_p − D_msd)/combined error: mean "
+            f"{pull.mean() if len(pull) else float('nan'):+.2f}, std "
+            f"{pull.std() if len(pull) else float('nan'):.2f} (1 if the errors are right "
+            "and the two agree), |z| > 3 in "
+            f"{int(np.sum(abs(pull) > 3))} run(s). D_msd: MDAnalysis EinsteinMSD of the x "
+            "displacements over ΔT, MSD = 2 D t fitted between 10 % and 50 % of the longest "
+            "lag, centre-of-mass drift removed the same way, error from 4 sub-windows. "
+            "Per run: `D_msd_ratio`, `D_msd_sigma` in `summary.csv`; "
+            "`figures/diffusion_checks.png`.\n"]
 
 
 def _points(t):
@@ -287,22 +383,29 @@ def _points(t):
 
     L = ["## Points\n",
          "| u∞ | St | seed | status | phase | Ē ± err | H̄ ± err | V_H ± err | D_p ± err | "
-         "μ_e ± err | C4/C2² ± err | ΔT (start) | steps | s |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "D_p/D_msd (σ) | μ_e ± err | C4/C2² ± err | ΔT (start) | steps | s |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i in range(n):
         if g("status", i) != "ok":
             L.append(f"| {g('flow', i):g} | {g('stokes', i):g} | {_seed(g('seed', i))} | "
-                     f"{g('status', i)} | — | {g('error', i)} | | | | | | | | |")
+                     f"{g('status', i)} | — | {g('error', i)} | | | | | | | | | |")
             continue
         L.append(
             f"| {g('flow', i):g} | {g('stokes', i):g} | {_seed(g('seed', i))} | ok | "
             f"{g('phase', i)} | {_fmt(g('E_mean', i), g('E_err', i))} | "
             f"{_fmt(g('H_mean', i), g('H_err', i))} | {_fmt(g('V_H', i), g('V_H_err', i))} | "
-            f"{_fmt(g('D_p', i), g('D_p_err', i))} | {_fmt(g('mu_e', i), g('mu_e_err', i))} | "
+            f"{_fmt(g('D_p', i), g('D_p_err', i))} | {_ratio(g('D_msd_ratio', i), g('D_msd_sigma', i)) if g('phase', i) != 'fixed' else '—'} | "
+            f"{_fmt(g('mu_e', i), g('mu_e_err', i))} | "
             f"{_fmt(g('c4c2', i), g('c4c2_err', i))} | {_fmt(g('time_window', i))} "
             f"({_fmt(g('t_start', i))}) | {_fmt(g('steps', i))} | {_fmt(g('seconds', i))} |")
     L.append("")
     return L
+
+
+def _ratio(r, z):
+    if r is None or z is None or not (math.isfinite(r) and math.isfinite(z)):
+        return "—"
+    return f"{r:.3g} ({z:+.1f})"
 
 
 def _seed(v):
@@ -317,7 +420,7 @@ def main(argv=None):
     import sys
 
     args = sys.argv[1:] if argv is None else argv
-    rd = args[0] if args else os.path.join("results", "paper_quick")
+    rd = args[0] if args else os.path.join("results", "paper_full")
     print(write_report(rd))
     return 0
 

@@ -35,22 +35,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..io.records import jsonable as _jsonable
 from .phases import BUBBLING, CHANNELING, FIXED, FLUIDIZED
 
-# Values the paper states (for the report).  u_c and A_E are not given numerically.
-PAPER = {
-    "u_c": {"value": None, "error": None,
-            "note": "not stated numerically; Fig. 1 draws the u_c line (independent of St)"},
-    "A_E": {"value": None, "error": None,
-            "note": "not stated numerically (eq. 6, depends on St; Fig. 5 at St = 10)"},
-    "st_transition": {"value": 5.0, "error": None,
-                      "note": "'transition is observed around St = 5' (Fig. 6, u_inf = 0.3)"},
-    "epsilon": {"value": 0.113, "error": 0.017, "note": "Fig. 10, St = 10"},
-    "epsilon_prime": {"value": 0.175, "error": 0.045, "note": "Fig. 12, St = 10"},
-    "C_H": {"value": 3.087, "error": 0.055, "note": "Fig. 14, u_inf = 0.3, bubbling"},
-    "D_H": {"value": 16.51, "error": 0.14, "note": "Fig. 14, u_inf = 0.3, bubbling"},
-}
-FIT_KEYS = ("u_c", "A_E", "st_transition", "epsilon", "epsilon_prime", "C_H", "D_H")
+from .paper import FIT_KEYS, PAPER  # noqa: F401 - the fits report against these
 
 
 @dataclass
@@ -111,17 +99,6 @@ class FitResult:
 
 def _f(v):
     return None if v is None or not np.isfinite(v) else float(v)
-
-
-def _jsonable(d):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, (np.floating, np.integer)):
-            v = v.item()
-        elif isinstance(v, np.ndarray):
-            v = v.tolist()
-        out[k] = v
-    return out
 
 
 # ------------------------------------------------------------------- machinery
@@ -373,14 +350,35 @@ def _crossing(ls, lv, lthr):
     return None, None
 
 
-def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="geometric-mean",
+def _hinge_result(res, st, vh, ve):
+    from .transition import hinge_fit
+
+    h = hinge_fit(st, vh, ve)
+    res.condition.update({"plateau": _f(h.plateau), "slope": _f(h.slope),
+                          "slope_err": _f(h.slope_err), "p_break": _f(h.p_break),
+                          "first_rising": _f(h.first_rising),
+                          "sigma_ln": _f(h.sigma_ln)})
+    res.chi2, res.dof = h.chi2, h.dof
+    if not h.supported:
+        res.reason = h.reason
+        return res
+    res.params = {"st_transition": h.st_transition}
+    res.errors = {"st_transition": h.st_transition * h.sigma_ln}
+    return res
+
+
+def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="hinge",
                       n_mc=2000, seed=0, condition=None):
     """``St`` of the channel--bubble transition from ``V_H(St)`` at one ``u_inf``
     (paper Fig. 6: "transition around St = 5" at ``u_inf = 0.3``).
 
     Methods
     -------
-    ``"geometric-mean"`` (default)
+    ``"hinge"`` (default)
+        Where ``V_H(St)`` leaves its small-``St`` plateau: the broken-line fit of
+        :func:`ase_fluidbed.analysis.transition.hinge_fit` (``phase`` only drops fixed
+        points).  No value, with a reason, when the break is not resolved.
+    ``"geometric-mean"``
         The channeling plateau ``V_c`` and bubbling plateau ``V_b`` are the geometric
         means of ``V_H`` over the channeling and the bubbling points (with ``phase``),
         or over the lowest and highest third in ``St`` (without).  The transition is the
@@ -401,7 +399,7 @@ def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="geometri
     stokes, V_H, V_H_err : array_like, shape (n,)
         ``St``, ``V_H`` [a^2] and its error at one ``u_inf``.
     phase : array_like of str, shape (n,), optional
-    method : {"geometric-mean", "steepest"}
+    method : {"hinge", "geometric-mean", "steepest"}
     n_mc : int
     seed : int
     condition : dict, optional
@@ -428,6 +426,8 @@ def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="geometri
     if len(st) < 2:
         res.reason = f"{len(st)} fluidized point(s) with V_H > 0; need >= 2"
         return res
+    if method == "hinge":
+        return _hinge_result(res, st, vh, ve)
     ls = np.log(st)
 
     def locate(v):
@@ -452,7 +452,8 @@ def transition_stokes(stokes, V_H, V_H_err=None, phase=None, *, method="geometri
         return x, i, None if x is not None else "V_H never crosses the plateau mean"
 
     if method not in ("geometric-mean", "steepest"):
-        raise ValueError(f"method must be 'geometric-mean' or 'steepest', got {method!r}")
+        raise ValueError(f"method must be 'hinge', 'geometric-mean' or 'steepest', "
+                         f"got {method!r}")
     x0, i0, why = locate(vh)
     if x0 is None:
         res.reason = why or "V_H does not rise with St"
@@ -508,7 +509,7 @@ def _round(v):
 
 
 def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
-            transition_method="geometric-mean", min_points=3, aggregate=True):
+            transition_method="hinge", min_points=3, aggregate=True):
     """All fits of the paper on a summary table (one row per run).
 
     Reference conditions follow the paper's figures: ``u_c``, ``A_E``, ``epsilon``,
@@ -527,7 +528,7 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
     stokes_ref, flow_ref : float
     energy_method : {"fluidized", "piecewise"}
         See :func:`fit_energy_flow`.
-    transition_method : {"geometric-mean", "steepest"}
+    transition_method : {"hinge", "geometric-mean", "steepest"}
     min_points : int
         Points a reference condition needs (default 3, one more than two parameters).
     aggregate : bool
@@ -540,8 +541,9 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
         ``{key: entry}`` for the keys of :data:`FIT_KEYS`, each entry
         ``{"value", "error", "reason", "condition", "n_points", "params", "paper", ...}``
         (``value``/``error`` None with a ``reason`` when impossible).  ``u_c`` carries
-        ``by_stokes`` (the fit at every ``St``), ``C_H`` carries ``vs_flow`` (``C_H`` at
-        every ``u_inf`` and the linear fit ``C_H(u_inf)``).
+        ``by_stokes`` (the fit at every ``St``), ``st_transition`` carries ``by_flow``
+        (the transition on every ``u_inf`` line with enough fluidized points), ``C_H``
+        carries ``vs_flow`` (``C_H`` at every ``u_inf`` and the linear fit ``C_H(u_inf)``).
     results : dict of str -> FitResult
         The fit objects (``"energy_flow"``, ``"mu_flow"``, ``"c4c2_flow"``,
         ``"height_stokes"``, ``"transition"``, ``"C_H_flow"``, ``"energy_flow@St=..."``).
@@ -631,7 +633,18 @@ def fit_all(table, *, stokes_ref=10.0, flow_ref=0.3, energy_method="fluidized",
                               method=transition_method,
                               condition={"flow": u_ref, "flow_reference": flow_ref})
         results["transition"] = r
-        fits["st_transition"] = r.entry("st_transition")
+        by_flow = []
+        for u in flow_vals:
+            if cnt.get(u, 0) < min_points:
+                continue
+            m = at_u(u) & fl
+            ru = transition_stokes(st[m], col["V_H"][m], col["V_H_err"][m], phase[m],
+                                   method=transition_method, condition={"flow": u})
+            results[f"transition@u={u:g}"] = ru
+            by_flow.append({"flow": u, "st_transition": _f(ru.params.get("st_transition")),
+                            "st_transition_err": _f(ru.errors.get("st_transition")),
+                            "bracket": ru.condition.get("bracket"), "reason": ru.reason})
+        fits["st_transition"] = r.entry("st_transition", {"by_flow": by_flow})
 
     # --- eq. 18 at every u_inf (bubbling points), reference at flow_ref
     ch_rows = []

@@ -1,0 +1,401 @@
+"""Sections of a sweep report beyond the fits table: the grid's phase classification with
+the distributions its cuts come from, the paper's claims with verdicts, and the
+sensitivity of the results to the numerics (lubrication range, fast vs paper preset).
+
+Pure functions from tables and dicts to markdown lines; :func:`ase_fluidbed.report.write_report`
+assembles them.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .analysis.classify import ETA_MIN, MIN_VALUES, classify_grid
+from .analysis.phases import PHASES
+from .analysis.summary import aggregate_points
+from .analysis.verdicts import (ch_proportional_to_flow, compare_value,
+                                energy_linear_above_uc, energy_peak_near_transition,
+                                height_flat_in_channeling, transition_near,
+                                uc_independent_of_stokes)
+
+
+def _key(u, s):
+    return (float(f"{float(u):.10g}"), float(f"{float(s):.10g}"))
+
+
+def classify_table(table, *, band=1.0):
+    """Classify a per-run table by the grid-level cuts of its seed-aggregated points.
+
+    Returns
+    -------
+    table : dict
+        A copy with ``phase`` replaced by the grid's phase of the run's point and the
+        per-run criterion kept as ``phase_run``.
+    agg : dict
+        The seed-aggregated table (one row per point) with the same ``phase``.
+    grid : GridPhases
+        Of ``agg``.
+    """
+    if "phase_run" in table:          # a table the report stamped before
+        table = dict(table, phase=np.asarray(table["phase_run"], dtype=object))
+    agg = aggregate_points(table)
+    grid = classify_grid(agg, band=band)
+    agg = dict(agg, phase=grid.phase, phase_reason=grid.reason)
+    lookup = {_key(u, s): p for u, s, p in zip(agg["flow"], agg["stokes"], grid.phase)}
+    t = dict(table)
+    n = len(np.asarray(t["flow"]))
+    prev = t.get("phase_run", t.get("phase", [None] * n))   # a rerun keeps the per-run one
+    t["phase_run"] = np.asarray(prev, dtype=object)
+    ok = np.asarray(t.get("status", ["ok"] * n), dtype=object) == "ok"
+    t["phase"] = np.array([lookup.get(_key(u, s)) if k else None
+                           for u, s, k in zip(t["flow"], t["stokes"], ok)], dtype=object)
+    return t, agg, grid
+
+
+def _hinge_dict(h):
+    return {"st_transition": h.st_transition, "sigma_ln": h.sigma_ln, "plateau": h.plateau,
+            "slope": h.slope, "slope_err": h.slope_err, "first_rising": h.first_rising,
+            "chi2": h.chi2, "dof": h.dof,
+            "p_break": h.p_break, "supported": h.supported, "n_points": h.n_points,
+            "reason": h.reason}
+
+
+def phases_record(agg, grid):
+    """``phases.json`` content: the cuts, every line's hinge fit and every point's
+    features and phase."""
+    cuts = {k: {"threshold": c.threshold, "eta": c.eta, "n_values": int(len(c.values)),
+                "splits": bool(np.isfinite(c.eta) and c.eta >= ETA_MIN
+                               and len(c.values) >= MIN_VALUES),
+                "votes": k == "log_e"}
+            for k, c in grid.cuts.items()}
+    pts = []
+    for i in range(len(grid.phase)):
+        pts.append({"flow": float(agg["flow"][i]), "stokes": float(agg["stokes"][i]),
+                    "n_seeds": int(agg.get("n_seeds", np.ones(len(grid.phase)))[i]),
+                    "phase": grid.phase[i], "reason": grid.reason[i],
+                    **{k: float(v[i]) for k, v in grid.features.items()}})
+    return {"method": "fixed: Otsu cut of log10(E/u^2) over the grid; channeling/bubbling: "
+                      "hinge fit of V_H(St) on each u_inf line (analysis.classify, "
+                      "analysis.transition)",
+            "eta_min": ETA_MIN, "cuts": cuts,
+            "lines": [{"flow": u, **_hinge_dict(h)} for u, h in sorted(grid.lines.items())],
+            "points": pts}
+
+
+def phase_section(agg, grid):
+    """Markdown: the cuts, the hinge fits, the counts per phase and the phase diagram."""
+    c = grid.cuts
+    L = ["## Phases from structure\n",
+         "Each point's seeds are averaged first. **Fixed** against fluidized: a threshold "
+         "learned from the grid itself (`analysis.classify`: Otsu's cut of the histogram "
+         "of log10(Ē/u∞²), separability η = between-class / total variance; used only when "
+         f"η ≥ {ETA_MIN:g}, i.e. the values really fall into two groups — one Gaussian "
+         f"group gives 0.64 — and it rests on at least {MIN_VALUES} points). "
+         "**Channeling** against **bubbling**: line by line in u∞, as the paper does "
+         "(Fig. 6), where V_H(St) leaves its small-St plateau — the hinge fit "
+         "ln V_H = c + b·max(0, ln St − ln St*) (`analysis.transition`), accepted when it "
+         "beats one power law (F-test p < 0.01) with a resolved rise (b > 3σ). Points more "
+         "than 1σ (in ln St) below St* are channeling, above it bubbling, within it "
+         "transition; a line without a resolved break stays 'fluidized'. The other "
+         "features are reported, without a vote; their histograms are in "
+         "`figures/phase_features.png`, the fits in `figures/vh_lines.png`.\n",
+         "| feature | points | Otsu cut | η | role |", "|---|---|---|---|---|"]
+    names = {"log_e": "log10(Ē/u∞²), all points",
+             "log_vh": "log10 V_H, fluidized points",
+             "gap": "distributor gap height [a], fluidized points",
+             "log_flux": "log10(bubble rate × climb), fluidized points"}
+    for k in ("log_e", "log_vh", "gap", "log_flux"):
+        ok = np.isfinite(c[k].eta) and c[k].eta >= ETA_MIN
+        enough = len(c[k].values) >= MIN_VALUES
+        if k == "log_e":
+            role = "votes (fixed)" if ok and enough else (
+                "no vote: one group" if enough else f"no vote: < {MIN_VALUES} points")
+        else:
+            role = "reported" + (" (two groups)" if ok and enough else " (one group)")
+        L.append(f"| {names[k]} | {len(c[k].values)} | {c[k].threshold:.3g} | "
+                 f"{c[k].eta:.3f} | {role} |")
+    L += ["\nHinge fits of V_H(St), one per u∞ line:\n",
+          "| u∞ | points | St* | ×÷ (e^σ) | plateau V_H [a²] | slope b | F-test p | "
+          "χ²/dof | break |", "|---|---|---|---|---|---|---|---|---|"]
+    for u, h in sorted(grid.lines.items()):
+        red = h.chi2 / h.dof if h.dof > 0 else float("nan")
+        brk = "yes" if h.supported else f"no: {h.reason}"
+        if h.n_points < 5:
+            L.append(f"| {u:g} | {h.n_points} | — | — | — | — | — | — | no: {h.reason} |")
+            continue
+        L.append(f"| {u:g} | {h.n_points} | {h.st_transition:.3g} | "
+                 f"{math.exp(h.sigma_ln):.2f} | {h.plateau:.3g} | "
+                 f"{h.slope:.2f} ± {h.slope_err:.2f} | {h.p_break:.2g} | {red:.2f} | {brk} |")
+    counts = {p: int(np.sum(grid.phase == p)) for p in (*PHASES, "unknown")}
+    L.append("\nPoints per phase: " + ", ".join(f"{p} {n}" for p, n in counts.items() if n)
+             + ".\n")
+    flows = sorted({float(u) for u in agg["flow"]})
+    sts = sorted({float(s) for s in agg["stokes"]})
+    sym = {"fixed": "F", "channeling": "C", "transition": "T", "bubbling": "B",
+           "fluidized": "f", "unknown": "?"}
+    look = {_key(u, s): p for u, s, p in zip(agg["flow"], agg["stokes"], grid.phase)}
+    L.append("Phase diagram (F fixed, C channeling, T transition, B bubbling, "
+             "f fluidized unresolved, · not run), rows u∞, columns St:\n")
+    L.append("| u∞ \\ St | " + " | ".join(f"{s:g}" for s in sts) + " |")
+    L.append("|---|" + "---|" * len(sts))
+    for u in reversed(flows):
+        L.append(f"| {u:g} | " + " | ".join(sym.get(look.get(_key(u, s)), "·")
+                                             for s in sts) + " |")
+    L.append("")
+    return L
+
+
+def _line(agg, flow):
+    m = np.isclose(np.asarray(agg["flow"], float), flow)
+    o = np.argsort(np.asarray(agg["stokes"], float)[m])
+    return {k: np.asarray(v)[m][o] for k, v in agg.items()}
+
+
+def claims(fits, results, agg, *, flow_ref=0.3):
+    """Every claim of the paper with our value, sigma-distance and verdict
+    (:mod:`ase_fluidbed.analysis.verdicts`)."""
+    out = [uc_independent_of_stokes((fits.get("u_c") or {}).get("by_stokes")),
+           energy_linear_above_uc(results.get("energy_flow"))]
+    st_t = fits.get("st_transition") or {}
+    for u in (0.2, 0.3, 0.4):
+        line = _line(agg, u)
+        if not len(line.get("stokes", [])):
+            continue
+        tr = st_t if math.isclose(u, flow_ref) else _line_transition(line)
+        c = energy_peak_near_transition(line["stokes"], line["E_mean"], line["E_err"],
+                                        tr.get("value"), tr.get("error"))
+        c["claim"] += f" (u∞ = {u:g})"
+        out.append(c)
+    out.append(transition_near(st_t))
+    out.append(compare_value("epsilon", fits.get("epsilon") or {}))
+    out.append(compare_value("epsilon_prime", fits.get("epsilon_prime") or {}))
+    line = _line(agg, flow_ref)
+    if len(line.get("stokes", [])):
+        out.append(height_flat_in_channeling(line["stokes"], line["H_mean"], line["H_err"],
+                                             line["phase"]))
+    out.append(compare_value("C_H", fits.get("C_H") or {}))
+    out.append(compare_value("D_H", fits.get("D_H") or {}))
+    out.append(ch_proportional_to_flow((fits.get("C_H") or {}).get("vs_flow")))
+    return out
+
+
+def _line_transition(line):
+    from .analysis.fits import transition_stokes
+
+    r = transition_stokes(line["stokes"], line["V_H"], line.get("V_H_err"), line["phase"])
+    return r.entry("st_transition")
+
+
+def _num(v, e=None):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    if isinstance(v, str):
+        return v
+    s = f"{v:.4g}"
+    return s + (f" ± {e:.2g}" if e is not None and math.isfinite(e) else "")
+
+
+def claims_section(rows):
+    """Markdown table of :func:`claims`."""
+    L = ["## The paper's claims: verdicts\n",
+         "Reproduced: within 2 combined σ (or χ² p > 0.01); differs: beyond 3 σ "
+         "(p < 0.001); marginal: between; not resolved: our error is too large to tell, or "
+         "the quantity could not be measured (reason given).\n",
+         "| claim | paper | this work | σ | verdict | why |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        z = "—" if r["sigma"] is None else f"{r['sigma']:+.2f}"
+        L.append(f"| {r['claim']} | {_num(r['paper'])} | {_num(r['ours'], r['error'])} | "
+                 f"{z} | **{r['verdict']}** | {r['reason']} |")
+    L.append("")
+    return L
+
+
+def numerics_section(bench_json):
+    """Markdown: lubrication-range sensitivity and fast-vs-paper at the grid's corners,
+    from ``benchmarks/results/bench_throughput.json`` (``lubrication``, ``corners``)."""
+    p = Path(bench_json)
+    if not p.exists():
+        return ["## Sensitivity to the numerics\n", f"`{p}` not found.\n"]
+    d = json.loads(p.read_text())
+    L = ["## Sensitivity to the numerics\n",
+         f"From `{p.name}` (`benchmarks/bench_throughput.py`, runs of "
+         "`benchmarks/accuracy_runs.py`: seeds × 1000 a/U0 after a 400 a/U0 transient, each "
+         "value the mean over seeds with the larger of the blocking and seed-scatter "
+         "errors).\n"]
+    for title, block in (("Lubrication range against the fast preset's 4 a, "
+                          "u∞ = 0.3, St = 10", d.get("lubrication") or {}),
+                         ("Fast preset against the paper preset at the grid's corners",
+                          d.get("corners") or {})):
+        if not block:
+            L.append(f"{title}: not run.\n")
+            continue
+        L.append(f"**{title}**\n")
+        L.append("| setting | u∞ | St | observable | value | base | relative | z |")
+        L.append("|---|---|---|---|---|---|---|---|")
+        for name, res in block.items():
+            for r in res.get("rows", []):
+                L.append(f"| {name} | {r['flow']:g} | {r['stokes']:g} | {r['observable']} | "
+                         f"{_num(r['value']['value'], r['value']['error'])} | "
+                         f"{_num(r['base']['value'], r['base']['error'])} | "
+                         f"{100 * r['relative']:+.1f} % | {r['z']:+.2f} |")
+            if res.get("chi2") is not None:
+                L.append(f"| {name}: χ² = {res['chi2']:.3g} for {res['n']} differences "
+                         f"(p = {res['p_value']:.3g}), largest |z| {res['max_abs_z']:.2f} "
+                         "| | | | | | | |")
+        L.append("")
+    return L
+
+
+def diffusion_convergence_section(points_dir, table):
+    """Markdown: does ``D_x(T_s)`` still move at the segment length used?
+
+    From each run's ``series.npz`` scan (``T_s = ΔT/8 … ΔT/64``): the change from
+    ``ΔT/16`` to ``ΔT/8`` in units of the larger of the two errors.  A bed whose x motion
+    is still sub-diffusive at ``ΔT/8`` (convection rolls that carry spheres back, hops
+    between rolls) has a ``D_x`` that keeps falling with ``T_s``: neither it nor the
+    EinsteinMSD slope over the window is the long-time coefficient there.
+    """
+    from .analysis.phases import FLUIDIZED
+
+    rows = []
+    ph = {(_key(u, s), int(sd)): p for u, s, sd, p in
+          zip(table["flow"], table["stokes"], table["seed"], table["phase"])}
+    for f in sorted(Path(points_dir).glob("*/series.npz")):
+        with np.load(f) as z:
+            if "D_scan_x" not in z.files:
+                continue
+            d, e, ts = z["D_scan_x"], z["D_scan_x_err"], z["D_scan_length"]
+        name = f.parent.name
+        try:
+            u = float(name.split("_")[0][1:])
+            st = float(name.split("_")[1][2:])
+            sd = int(name.split("_seed")[1])
+        except (IndexError, ValueError):
+            continue
+        if ph.get((_key(u, st), sd)) not in FLUIDIZED or not d[1] > 0:
+            continue
+        z = (d[0] - d[1]) / max(e[0], e[1])
+        rows.append((u, st, sd, float(ts[0]), float(d[0]), float(d[1]), float(z)))
+    if not rows:
+        return []
+    moving = [r for r in rows if r[6] < -2]
+    L = ["**Is D_x converged in T_s?** "
+         f"Over {len(rows)} fluidized runs, D_x(ΔT/8) lies more than 2 σ below "
+         f"D_x(ΔT/16) in {len(moving)}"
+         + (": " + ", ".join(f"u∞ {u:g} St {st:g} seed {sd} ({d1:.3g} → {d0:.3g})"
+                             for u, st, sd, _, d0, d1, _ in moving[:12])
+            + (" …" if len(moving) > 12 else "") if moving else "")
+         + ". There the x motion is still sub-diffusive at the longest segments the "
+           "window allows (convection rolls carry spheres back; the long-time "
+           "coefficient comes from hops between rolls), so D_x is an upper bound and the "
+           "EinsteinMSD slope over the window, lower still, is not converged either.\n"]
+    return L
+
+
+def _window_series(points_dir, flow, stokes):
+    """``(lengths, Dx, Dx_err, Dz, Dz_err)`` of every seed of one point that has them."""
+    out = []
+    for f in sorted(Path(points_dir).glob(f"u{flow:g}_St{stokes:g}_seed*/series.npz")):
+        with np.load(f) as z:
+            if "D_window_x" in z.files:
+                out.append(tuple(np.asarray(z[k], float) for k in (
+                    "D_window_length", "D_window_x", "D_window_x_err", "D_window_z",
+                    "D_window_z_err")))
+    return out
+
+
+def _seed_mean(values, errors):
+    """Mean over seeds; error the larger of the propagated one and the seed scatter."""
+    v, e = np.asarray(values, float), np.asarray(errors, float)
+    prop = np.sqrt(np.sum(e ** 2, axis=0)) / len(v)
+    if len(v) < 2:
+        return v[0], prop
+    return v.mean(axis=0), np.maximum(prop, v.std(axis=0, ddof=1) / np.sqrt(len(v)))
+
+
+def epsilon_window_scan(points_dir, agg, *, stokes=10.0):
+    """epsilon of eq. (13) against the window of the zero-frequency estimator.
+
+    For every fluidized point at ``stokes`` the ``D_window_*`` arrays of its seeds'
+    ``series.npz`` (:func:`ase_fluidbed.analysis.transport.zero_frequency_scan`) give
+    ``D_x(T_s)`` and ``D_z(T_s)``; ``mu_e = u_inf / D`` is fitted to ``A exp(eps/u_inf)``
+    (:func:`ase_fluidbed.analysis.fits.fit_arrhenius`) at every ``T_s`` with
+    ``D = D_x`` (the unbounded component, what the fits use) and with ``D = D_x + D_z``
+    (the paper's ``(1/2)|U~(0)|^2`` of the vector velocity, whose ``z`` part depends on
+    the window).
+
+    Returns
+    -------
+    dict or None
+        ``{"stokes", "flows", "lengths", "x": {"eps", "err"}, "x+z": {"eps", "err"}}``
+        (lists over ``lengths``); None when no point has the arrays.
+    """
+    from .analysis.fits import fit_arrhenius
+    from .analysis.phases import FLUIDIZED
+
+    flow = np.asarray(agg["flow"], float)
+    st = np.asarray(agg["stokes"], float)
+    ph = np.asarray(agg["phase"], dtype=object)
+    pts = []
+    for u in sorted(flow[np.isclose(st, stokes) & np.isin(ph, FLUIDIZED)]):
+        seeds = _window_series(points_dir, u, stokes)
+        if seeds and all(np.array_equal(s[0], seeds[0][0]) for s in seeds):
+            dx, dxe = _seed_mean([s[1] for s in seeds], [s[2] for s in seeds])
+            dz, dze = _seed_mean([s[3] for s in seeds], [s[4] for s in seeds])
+            pts.append((u, seeds[0][0], dx, dxe, dz, dze))
+    if len(pts) < 3:
+        return None
+    lengths = pts[0][1]
+    pts = [p for p in pts if np.array_equal(p[1], lengths)]
+    if len(pts) < 3 or not len(lengths):
+        return None
+    u = np.array([p[0] for p in pts])
+    out = {"stokes": float(stokes), "flows": u.tolist(), "lengths": lengths.tolist(),
+           "x": {"eps": [], "err": []}, "x+z": {"eps": [], "err": []}}
+    for j in range(len(lengths)):
+        for key, with_z in (("x", False), ("x+z", True)):
+            D = np.array([p[2][j] + (p[4][j] if with_z else 0.0) for p in pts])
+            De = np.array([math.hypot(p[3][j], p[5][j] if with_z else 0.0) for p in pts])
+            r = fit_arrhenius(u, u / D, u / D * De / D, param="eps")
+            out[key]["eps"].append(r.params.get("eps"))
+            out[key]["err"].append(r.errors.get("eps"))
+    return out
+
+
+def epsilon_window_section(scan, paper=(0.113, 0.017)):
+    """Markdown: :func:`epsilon_window_scan` as a table with where it meets the paper."""
+    head = "## ε and the window of the D_p estimator\n"
+    if scan is None:
+        return [head, "No point at St = 10 has the `D_window_*` arrays in its series.npz.\n"]
+    L = [head,
+         "The paper's D_p = ½⟨|Ũ(ω = 0)|²⟩ sums the components of U over its window ΔT, "
+         "which it does not state. z is bounded, so its zero-frequency power depends on "
+         "the window: it grows while the window is shorter than the time a sphere takes to "
+         "cross the bed and falls as 1/T beyond. Below, ε of eq. (13) fitted at St = "
+         f"{scan['stokes']:g} over u∞ = {', '.join(f'{u:g}' for u in scan['flows'])} with "
+         "Bartlett segments of length T_s, from D_x alone (what the fits above use) and "
+         "from the paper's vector estimator D_x + D_z (`figures/epsilon_window.png`).\n",
+         "| T_s [a/U0] | ε from D_x | ε from D_x + D_z (paper's estimator) |",
+         "|---|---|---|"]
+    near = {"x": [], "x+z": []}
+    for j, T in enumerate(scan["lengths"]):
+        cells = []
+        for key in ("x", "x+z"):
+            v, e = scan[key]["eps"][j], scan[key]["err"][j]
+            cells.append(_num(v, e))
+            if v is not None and e is not None and abs(v - paper[0]) <= 2 * math.hypot(
+                    e, paper[1]):
+                near[key].append(T)
+        L.append(f"| {T:g} | {cells[0]} | {cells[1]} |")
+
+    def where(key):
+        ts = near[key]
+        return ("at T_s = " + ", ".join(f"{t:g}" for t in ts) + " a/U0") if ts else \
+            "at no T_s"
+
+    L.append(f"\nThe paper's ε = {paper[0]:g} ± {paper[1]:g} is met (within 2 combined σ) "
+             f"by the vector estimator {where('x+z')}, and by D_x {where('x')}.\n")
+    return L
