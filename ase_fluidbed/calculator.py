@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
+from .aliases import KNOB_ALIASES, rename_aliases
 from .hydro.dense_limits import MATRIX_FREE_CROSSOVER
 from .hydro.resistance import HydroSettings, TerminalVelocitySolver
 from .presets import CALCULATOR_KNOBS, DEFAULT_PRESET, PRESETS, resolve_preset
@@ -57,7 +58,11 @@ class StokesianCalculator(Calculator):
         against ``"paper"`` in ``benchmarks/bench_throughput.py``; ``"paper"``: the paper's model
         solved strictly (``M^inf`` every solve, the package's defaults before presets);
         ``"reference"``: tight, for validation.  Any knob given explicitly overrides the
-        preset's value (:attr:`preset` lists the overrides).
+        preset's value (:attr:`preset` lists the overrides).  The old knob names
+        ``tol``, ``cg_tol`` and ``overlap_tol`` are accepted aliases (here and in
+        :meth:`set`) of ``ewald_tol``, ``solve_rtol`` and ``max_input_overlap``; giving an
+        old name with its new one raises ``TypeError``; :attr:`parameters` and
+        :meth:`todict` hold the new names.
     timestep : float, optional
         Time step [a/U0] the dynamics takes when it is given none (default: the preset's).
     integrator : "frozen" | "linear", optional
@@ -66,8 +71,9 @@ class StokesianCalculator(Calculator):
         Fluid flow rate ``u^inf`` along +z [U0] (superficial velocity).
     gravity : float
         Gravity force along z on each mobile sphere [6 pi mu a U0]; ``-1`` in the paper.
-    tol : float
-        Ewald accuracy of the periodic far field [1/(6 pi mu a)] (preset).
+    ewald_tol : float
+        Ewald accuracy of the periodic far field [1/(6 pi mu a)] (preset).  ``tol``:
+        accepted alias of ``ewald_tol``.
     xi : float or None
         Ewald splitting parameter override [1/a].
     lubrication : bool
@@ -78,8 +84,11 @@ class StokesianCalculator(Calculator):
     min_gap : float
         Smallest gap [a] used in the two-body functions (paper appendix B cut-off;
         1e-6 in every preset).
-    overlap_tol : float
-        Largest overlap [a] accepted before raising.
+    max_input_overlap : float
+        Largest overlap [a] of the positions given to a solve accepted before raising
+        ``ValueError`` (not the collision step's bound, which is
+        ``EffectiveStokesDynamics(max_step_overlap=)``).  ``overlap_tol``: accepted alias
+        of ``max_input_overlap``.
     planar : "auto" | bool
         Solve only the ``(x, z)`` problem for spheres sharing one ``y``.
     far_field : "auto" | "ewald" | "table"
@@ -92,7 +101,7 @@ class StokesianCalculator(Calculator):
     linear_solver : "direct" | "mixed" | "cg" | "matrix_free"
         ``"direct"``: a Cholesky factorization of ``R_MM`` at every solve.  ``"mixed"``:
         a single-precision factorization at every solve, refined by conjugate gradients
-        in double precision to ``cg_tol``.  ``"cg"``: conjugate gradients preconditioned
+        in double precision to ``solve_rtol``.  ``"cg"``: conjugate gradients preconditioned
         with an earlier factorization, warm-started from the last solution (pays off
         for large 3D problems; on the paper's bed the lubrication changes too much per
         step, see ``benchmarks/bench_performance.py``).
@@ -103,9 +112,10 @@ class StokesianCalculator(Calculator):
         taken whatever ``linear_solver`` says (then no ``forces``); default
         :data:`~ase_fluidbed.hydro.dense_limits.MATRIX_FREE_CROSSOVER`, None: never.  A
         dense solve too large for the available memory raises ``MemoryError``.
-    cg_tol : float
-        Relative residual at which the conjugate gradients ("mixed", "cg") or GMRES
-        ("matrix_free") stop.
+    solve_rtol : float
+        Relative residual ``||b - R x|| / ||b||`` (dimensionless) at which the conjugate
+        gradients ("mixed", "cg") or GMRES ("matrix_free") stop (preset).  ``cg_tol``:
+        accepted alias of ``solve_rtol``.
     pair_skin : float
         Skin [a] of the Verlet list of the lubrication pairs: a pair search only after a
         sphere moved ``pair_skin / 2``.  The pairs are the same for any skin (only their
@@ -130,16 +140,18 @@ class StokesianCalculator(Calculator):
 
     implemented_properties = ["forces", "terminal_velocities"]
     default_parameters = dict(flow=0.0, gravity=-1.0, xi=None, lubrication=True,
-                              overlap_tol=1e-6, planar="auto", far_field="auto",
+                              max_input_overlap=1e-6, planar="auto", far_field="auto",
                               table_spacing=None, preset=DEFAULT_PRESET,
                               matrix_free_above=MATRIX_FREE_CROSSOVER,
                               timestep=PRESETS[DEFAULT_PRESET].timestep,
                               integrator=PRESETS[DEFAULT_PRESET].integrator,
                               **PRESETS[DEFAULT_PRESET].calculator_knobs())
-    _HYDRO_KEYS = ("tol", "xi", "lubrication", "lub_cutoff", "min_gap", "overlap_tol", "planar",
-                   "far_field", "table_spacing", "far_field_precision")
+    _HYDRO_KEYS = ("ewald_tol", "xi", "lubrication", "lub_cutoff", "min_gap",
+                   "max_input_overlap", "planar", "far_field", "table_spacing",
+                   "far_field_precision")
 
     def __init__(self, **kwargs):
+        kwargs = rename_aliases(kwargs, KNOB_ALIASES, "StokesianCalculator")
         unknown = set(kwargs) - set(self.default_parameters) - {
             "restart", "ignore_bad_restart_file", "label", "atoms", "directory"}
         if unknown:
@@ -204,7 +216,7 @@ class StokesianCalculator(Calculator):
                                        else list(type(self).implemented_properties))
         self._solver = TerminalVelocitySolver(settings, refresh=float(p["far_field_refresh"]),
                                               linear_solver=p["linear_solver"],
-                                              cg_tol=float(p["cg_tol"]),
+                                              solve_rtol=float(p["solve_rtol"]),
                                               pair_skin=float(p["pair_skin"]),
                                               matrix_free_above=p["matrix_free_above"])
         return settings
@@ -215,6 +227,8 @@ class StokesianCalculator(Calculator):
         return self._settings
 
     def set(self, **kwargs):
+        """ASE's ``set``; the old knob names are accepted aliases (see the class)."""
+        kwargs = rename_aliases(kwargs, KNOB_ALIASES, "StokesianCalculator.set")
         if "preset" in kwargs:  # a new preset: its knobs, except those given with it
             kwargs = self._resolve(kwargs, kwargs["preset"])
         elif "timestep" in kwargs or "integrator" in kwargs or set(kwargs) & set(CALCULATOR_KNOBS):

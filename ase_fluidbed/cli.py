@@ -38,10 +38,10 @@ def _add_model_arguments(p, point=True):
                         "against 'paper' in benchmarks/bench_throughput.py), 'paper' (the "
                         "paper's model solved strictly: M_inf every step, dt 0.05), "
                         "'reference' (tight)")
-    h.add_argument("--tol", type=float, default=None,
+    h.add_argument("--ewald-tol", "--tol", dest="ewald_tol", type=float, default=None,
                    help="Ewald accuracy of the periodic far field M_inf (Beenakker 1986) "
-                        f"[1/(6 pi mu a)]; fast {fast.knobs['tol']:g}, paper "
-                        f"{paper.knobs['tol']:g}")
+                        f"[1/(6 pi mu a)]; fast {fast.knobs['ewald_tol']:g}, paper "
+                        f"{paper.knobs['ewald_tol']:g} (--tol: accepted alias)")
     h.add_argument("--lub-cutoff", type=float, default=None,
                    help="centre distance [a] below which pairs get lubrication "
                         "R_lub = R_2B - (M_2B)^-1 (Jeffrey & Onishi 1984): part of the model "
@@ -57,15 +57,15 @@ def _add_model_arguments(p, point=True):
     h.add_argument("--linear-solver", choices=("direct", "mixed", "cg", "matrix_free"),
                    default=None,
                    help="R_MM solve: a Cholesky factorization every step (direct; paper), a "
-                        "single-precision one refined by conjugate gradients to --cg-tol "
+                        "single-precision one refined by conjugate gradients to --solve-rtol "
                         "(mixed; fast), conjugate gradients preconditioned with an earlier "
                         "factorization (cg), or no dense matrix at all: spectral Ewald "
-                        "products and sparse lubrication in GMRES to --cg-tol (matrix_free; "
+                        "products and sparse lubrication in GMRES to --solve-rtol (matrix_free; "
                         "large 3D beds)")
-    h.add_argument("--cg-tol", type=float, default=None,
+    h.add_argument("--solve-rtol", "--cg-tol", dest="solve_rtol", type=float, default=None,
                    help="relative residual at which the conjugate gradients of "
                         "--linear-solver mixed or cg, or the GMRES of matrix_free, stop; "
-                        f"fast {fast.knobs['cg_tol']:g}")
+                        f"fast {fast.knobs['solve_rtol']:g} (--cg-tol: accepted alias)")
     h.add_argument("--far-field-precision", choices=("double", "single"), default=None,
                    help="arithmetic of the far-field inversion (M_inf)^-1: single is ~2x "
                         "faster, velocity error ~3e-6 of max |V| on the paper's bed; fast "
@@ -142,9 +142,9 @@ def _print_si(system, flow, stokes, atoms=None):
 
 def _knobs(args):
     """The knobs given on the command line (None: the preset's)."""
-    knobs = dict(tol=args.tol, lub_cutoff=args.lub_cutoff, min_gap=args.min_gap,
+    knobs = dict(ewald_tol=args.ewald_tol, lub_cutoff=args.lub_cutoff, min_gap=args.min_gap,
                  far_field_refresh=args.far_field_refresh, linear_solver=args.linear_solver,
-                 cg_tol=args.cg_tol, far_field_precision=args.far_field_precision)
+                 solve_rtol=args.solve_rtol, far_field_precision=args.far_field_precision)
     knobs = {k: v for k, v in knobs.items() if v is not None}
     if args.no_lubrication:
         knobs["lubrication"] = False

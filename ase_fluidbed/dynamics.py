@@ -14,6 +14,7 @@ import time
 import numpy as np
 from ase.md.md import MolecularDynamics
 
+from .aliases import STEP_ALIASES, accepts_aliases
 from .observables import kinetic_energy, mean_height
 from .collisions import advance_with_collisions, as_load_direction
 from .integrators import limited_slope, linear_drive_weights
@@ -54,8 +55,12 @@ class EffectiveStokesDynamics(MolecularDynamics):
         As for :class:`ase.md.md.MolecularDynamics`.
     logfile : str or file, optional
         If given, a :class:`FluidBedLogger` (reduced units) is attached; ``"-"`` is stdout.
-    overlap_tol : float
-        Largest overlap [a] any pair may keep after a step.
+    max_step_overlap : float
+        Largest overlap ``2 - distance`` [a] any pair may keep after a step (the bound of
+        the collision step's end-of-step projection, ``advance_with_collisions``); not
+        the calculator's check of its input positions (``max_input_overlap``).
+        ``overlap_tol``: accepted alias of ``max_step_overlap`` (also a read-only
+        attribute).
     max_events : int, optional
         Cap of collision events per step (see :mod:`ase_fluidbed.collisions`).
     load_direction : array_like, shape (3,) or "gravity" or None
@@ -81,8 +86,9 @@ class EffectiveStokesDynamics(MolecularDynamics):
         ``seconds_total``.
     """
 
+    @accepts_aliases(STEP_ALIASES, "EffectiveStokesDynamics")
     def __init__(self, atoms, timestep=None, stokes=None, *, trajectory=None, logfile=None,
-                 loginterval=1, overlap_tol=1e-9, max_events=None, load_direction="gravity",
+                 loginterval=1, max_step_overlap=1e-9, max_events=None, load_direction="gravity",
                  integrator=None, **kwargs):
         if stokes is None:
             raise TypeError("EffectiveStokesDynamics needs stokes= (St, the velocity "
@@ -108,7 +114,7 @@ class EffectiveStokesDynamics(MolecularDynamics):
         self.integrator = integrator
         self._history = None  # the last step's V, dt, end positions, fixed mask, slope
         self._pending_slope = None  # this step's unlimited slope, kept once it is taken
-        self.overlap_tol = float(overlap_tol)
+        self.max_step_overlap = float(max_step_overlap)
         self.max_events = max_events
         self.load_direction = self._load(atoms, load_direction)
         self.last_step = dict(collisions=0, max_overlap=0.0, capped=False, projected=False,
@@ -124,6 +130,11 @@ class EffectiveStokesDynamics(MolecularDynamics):
             self.attach(logger, loginterval)
             self._fluidbed_logger = logger
             self.closelater(logger)  # closed with the dynamics (close() / context manager)
+
+    @property
+    def overlap_tol(self):
+        """Accepted alias of ``max_step_overlap`` (read-only)."""
+        return self.max_step_overlap
 
     @staticmethod
     def _check_constraints(atoms):
@@ -166,8 +177,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
 
     def todict(self):
         d = super().todict()
-        d.update(stokes=self.stokes, overlap_tol=self.overlap_tol, integrator=self.integrator,
-                 max_events=self.max_events,
+        d.update(stokes=self.stokes, max_step_overlap=self.max_step_overlap,
+                 integrator=self.integrator, max_events=self.max_events,
                  load_direction=None if self.load_direction is None
                  else [float(x) for x in self.load_direction], time_unit="a/U0")
         return d
@@ -182,7 +193,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
         drive, correction = self._drive(v, fixed)
         self._check_step_length(u, drive, fixed)
         res = advance_with_collisions(atoms.positions, u, drive, fixed, periodic_lengths(atoms),
-                                      self.dt, self.stokes, overlap_tol=self.overlap_tol,
+                                      self.dt, self.stokes,
+                                      max_step_overlap=self.max_step_overlap,
                                       max_events=self.max_events,
                                       load_direction=self.load_direction)
         mob = ~fixed

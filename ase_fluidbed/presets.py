@@ -17,7 +17,7 @@ does to the observables.
     of the package's defaults before presets existed.
 ``"fast"`` (the default)
     Time step 0.5 a/U0 with ``V`` linear over a step (second order), ``M^inf`` at
-    every solve (tol 1e-5, single-precision inversion), a single-precision factor
+    every solve (``ewald_tol`` 1e-5, single-precision inversion), a single-precision factor
     refined by CG to 1e-6.  ~11x the paper preset's simulated time per second.  Its
     long-time averages agree with ``"paper"``'s in the statistical test of
     ``benchmarks/bench_throughput.py`` (Ē, H̄, V_H, C4/C2², D_x at (0.3, 10), (0.3, 1)
@@ -34,15 +34,28 @@ integrator come from the calculator's preset), ``ase-fluidbed run/sweep --preset
 the sweeps, the examples and the benchmarks.  The functional API
 (:func:`ase_fluidbed.hydro.terminal_velocities`, ``HydroSettings``) keeps its own
 tight defaults and knows nothing of presets.
+
+Knob names say what they bound: ``ewald_tol`` (the Ewald accuracy of ``M^inf``
+[1/(6 pi mu a)]) and ``solve_rtol`` (the relative residual at which the iterative
+solves stop).  The old names ``tol`` and ``cg_tol`` are accepted aliases
+(:mod:`ase_fluidbed.aliases`): in :func:`resolve_preset` and as keys of
+:attr:`Preset.knobs` (``preset.knobs["tol"]`` reads ``ewald_tol``); records
+(:meth:`Preset.todict`, ``overrides``) hold the new names.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
+from .aliases import KNOB_ALIASES, AliasedMapping, accepts_aliases
+
 #: Calculator knobs a preset sets (all of the calculator's numerical knobs).
-CALCULATOR_KNOBS = ("tol", "lub_cutoff", "min_gap", "far_field_refresh", "far_field_precision",
-                    "linear_solver", "cg_tol", "pair_skin")
+CALCULATOR_KNOBS = ("ewald_tol", "lub_cutoff", "min_gap", "far_field_refresh",
+                    "far_field_precision", "linear_solver", "solve_rtol", "pair_skin")
+#: Old names of preset knobs, accepted aliases (:mod:`ase_fluidbed.aliases`).
+KNOB_NAME_ALIASES = MappingProxyType({k: v for k, v in KNOB_ALIASES.items()
+                                      if v in CALCULATOR_KNOBS})
 #: Knobs that define the model, not its numerics: equal in every preset.
 MODEL_KNOBS = ("lub_cutoff", "min_gap")
 #: Time integrators of :class:`~ase_fluidbed.EffectiveStokesDynamics`.
@@ -60,7 +73,8 @@ class Preset:
         Registry name (``"custom"`` never appears: overrides keep the base's name and
         are listed in ``overrides``).
     knobs : Mapping
-        Every knob of :data:`CALCULATOR_KNOBS`.
+        Every knob of :data:`CALCULATOR_KNOBS` (read-only; iterates the new names, a
+        lookup by an old name — ``knobs["tol"]`` — reads its new one).
     timestep : float
         Time step [a/U0].
     integrator : str
@@ -71,7 +85,7 @@ class Preset:
     """
 
     name: str
-    knobs: MappingProxyType
+    knobs: Mapping
     timestep: float
     integrator: str
     overrides: tuple = field(default=())
@@ -95,24 +109,29 @@ class Preset:
 def _preset(name, timestep, integrator, **knobs):
     missing = set(CALCULATOR_KNOBS) - set(knobs)
     assert not missing, missing
-    return Preset(name, MappingProxyType(dict(knobs)), float(timestep), integrator)
+    return Preset(name, _knobs(knobs), float(timestep), integrator)
+
+
+def _knobs(knobs):
+    return AliasedMapping(knobs, KNOB_NAME_ALIASES)
 
 
 _PAPER_MODEL = dict(lub_cutoff=4.0, min_gap=1e-6)
 
 PRESETS = MappingProxyType({
-    "paper": _preset("paper", 0.05, "frozen", tol=1e-6, far_field_refresh=0.0,
-                     far_field_precision="double", linear_solver="direct", cg_tol=1e-8,
+    "paper": _preset("paper", 0.05, "frozen", ewald_tol=1e-6, far_field_refresh=0.0,
+                     far_field_precision="double", linear_solver="direct", solve_rtol=1e-8,
                      pair_skin=0.5, **_PAPER_MODEL),
-    "fast": _preset("fast", 0.5, "linear", tol=1e-5, far_field_refresh=0.0,
-                    far_field_precision="single", linear_solver="mixed", cg_tol=1e-6,
+    "fast": _preset("fast", 0.5, "linear", ewald_tol=1e-5, far_field_refresh=0.0,
+                    far_field_precision="single", linear_solver="mixed", solve_rtol=1e-6,
                     pair_skin=0.5, **_PAPER_MODEL),
-    "reference": _preset("reference", 0.01, "linear", tol=1e-8, far_field_refresh=0.0,
-                         far_field_precision="double", linear_solver="direct", cg_tol=1e-10,
-                         pair_skin=0.5, **_PAPER_MODEL),
+    "reference": _preset("reference", 0.01, "linear", ewald_tol=1e-8, far_field_refresh=0.0,
+                         far_field_precision="double", linear_solver="direct",
+                         solve_rtol=1e-10, pair_skin=0.5, **_PAPER_MODEL),
 })
 
 
+@accepts_aliases(KNOB_NAME_ALIASES, "resolve_preset")
 def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **overrides):
     """The registry's preset ``name`` with ``overrides`` applied.
 
@@ -126,6 +145,7 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
         One of :data:`INTEGRATORS` instead of the preset's.
     **overrides
         Calculator knobs of :data:`CALCULATOR_KNOBS`; ``None`` keeps the preset's value.
+        ``tol``, ``cg_tol``: accepted aliases of ``ewald_tol``, ``solve_rtol``.
 
     Returns
     -------
@@ -135,6 +155,8 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
     ------
     ValueError
         Unknown preset, knob or integrator, or a non-positive time step.
+    TypeError
+        An old knob name given with its new one.
     """
     if isinstance(name, Preset):  # a resolved preset: its values are the base
         return resolve_preset(name.name, timestep=name.timestep if timestep is None else timestep,
@@ -161,5 +183,5 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     diff = tuple(sorted(k for k in knobs if knobs[k] != base.knobs[k]))
     diff += ("timestep",) * (ts != base.timestep) + ("integrator",) * (integ != base.integrator)
-    return replace(base, knobs=MappingProxyType(knobs), timestep=ts, integrator=integ,
+    return replace(base, knobs=_knobs(knobs), timestep=ts, integrator=integ,
                    overrides=diff)

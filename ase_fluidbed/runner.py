@@ -22,9 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-CALC_KNOBS = ("tol", "xi", "lubrication", "lub_cutoff", "min_gap", "overlap_tol", "planar",
-              "far_field", "table_spacing", "far_field_refresh", "linear_solver", "cg_tol",
-              "far_field_precision", "pair_skin", "gravity")
+from .aliases import KNOB_ALIASES, normalize_settings, rename_aliases
+
+CALC_KNOBS = ("ewald_tol", "xi", "lubrication", "lub_cutoff", "min_gap", "max_input_overlap",
+              "planar", "far_field", "table_spacing", "far_field_refresh", "linear_solver",
+              "solve_rtol", "far_field_precision", "pair_skin", "gravity")
 # settings that name a run but do not change its numbers: not compared on resume
 _LABELS = ("total_time", "version", "preset")
 
@@ -79,12 +81,16 @@ def point_settings(flow, stokes, *, seed, total_time, dt, sample_interval, scene
 
     ``knobs`` are the resolved calculator knobs (every one a preset sets, so a record
     stays valid when a preset's values change); ``preset`` names where they came from.
+    Old knob names (``tol``, ``cg_tol``, ``overlap_tol``) are recorded under their new
+    ones (:data:`ase_fluidbed.aliases.KNOB_ALIASES`).
     """
     from . import __version__
 
     out = dict(flow=float(flow), stokes=float(stokes), seed=int(seed), total_time=float(total_time),
                dt=float(dt), sample_interval=float(sample_interval), scene=str(scene),
-               knobs={k: knobs[k] for k in sorted(knobs)}, version=__version__)
+               knobs={k: v for k, v in sorted(rename_aliases(knobs, KNOB_ALIASES,
+                                                             "point_settings").items())},
+               version=__version__)
     if integrator != "frozen":  # runs of the first-order scheme keep their old settings
         out["integrator"] = str(integrator)
     if preset is not None:
@@ -130,7 +136,10 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=None, sample_in
         Time integrator (:class:`~ase_fluidbed.EffectiveStokesDynamics`); default: the
         preset's.
     **knobs
-        Calculator knobs (:class:`~ase_fluidbed.StokesianCalculator`).
+        Calculator knobs (:class:`~ase_fluidbed.StokesianCalculator`: ``ewald_tol``,
+        ``solve_rtol``, ``max_input_overlap``, ...; the old names ``tol``, ``cg_tol``,
+        ``overlap_tol`` are accepted aliases, recorded under the new ones).  A
+        checkpoint written with the old names resumes.
 
     Returns
     -------
@@ -146,6 +155,7 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=None, sample_in
 
     from .presets import CALCULATOR_KNOBS, resolve_preset
 
+    knobs = rename_aliases(knobs, KNOB_ALIASES, "simulate_point")
     unknown = set(knobs) - set(CALC_KNOBS)
     if unknown:
         raise ValueError(f"unknown knob(s) {sorted(unknown)}; known: {list(CALC_KNOBS)}")
@@ -178,8 +188,10 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=None, sample_in
     mode = "w"
     if resume and ckpt_path.exists() and traj_path.exists():
         ck = read_checkpoint(ckpt_path)
-        if {k: v for k, v in ck["settings"].items() if k not in _LABELS} != \
-                {k: v for k, v in settings.items() if k not in _LABELS}:
+        # checkpoints written before the knobs were renamed hold tol, cg_tol: compare
+        # under today's names
+        if {k: v for k, v in normalize_settings(ck["settings"]).items() if k not in _LABELS} \
+                != {k: v for k, v in settings.items() if k not in _LABELS}:
             raise ValueError(f"{ckpt_path} was written with other settings "
                              f"({ck['settings']}); use another out_dir or resume=False")
         restore_checkpoint(atoms, ck)

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
+from .aliases import KNOB_ALIASES, normalize_settings, rename_aliases
 from .analysis.summary import write_table
 from .io.records import jsonable as _jsonify
 from .io.records import write_json_atomic  # noqa: F401 - part of this module's API
@@ -120,6 +121,9 @@ def point_id(flow, stokes, seed):
 
 
 def _same_settings(a, b):
+    """Equal run settings, the knob names of both normalised (records written before the
+    renaming of issue 16 hold ``tol``, ``cg_tol``: :mod:`ase_fluidbed.aliases`)."""
+    a, b = normalize_settings(a), normalize_settings(b)
     return json.dumps(_jsonify(a), sort_keys=True) == json.dumps(_jsonify(b), sort_keys=True)
 
 
@@ -128,9 +132,11 @@ def load_valid_summary(point_dir, flow, stokes, seed, run_settings=None):
 
     Valid means: parses as JSON; ``status == "ok"``; ``flow``, ``stokes``, ``seed``
     equal to the request; the recorded run settings equal ``run_settings`` (when
-    given).  The trajectory need not be there: summaries are the committed record of a
-    sweep (written last, atomically, after the analysis), trajectories are not, so a
-    fresh clone skips the points its committed summaries already hold.
+    given), knob names compared under today's names (a record's ``tol``, ``cg_tol`` are
+    ``ewald_tol``, ``solve_rtol``, :func:`ase_fluidbed.aliases.normalize_settings`).  The
+    trajectory need not be there: summaries are the committed record of a sweep (written
+    last, atomically, after the analysis), trajectories are not, so a fresh clone skips
+    the points its committed summaries already hold.
     """
     p = Path(point_dir) / "summary.json"
     try:
@@ -207,7 +213,8 @@ def run_point(flow, stokes, seed, *, out_dir, simulate=None, run_settings=None, 
     run_settings : dict, optional
         ``total_time``, ``dt``, ``sample_interval`` (None values are not passed).
     knobs : dict, optional
-        Extra keyword arguments of ``simulate``.
+        Extra keyword arguments of ``simulate`` (old knob names are passed and recorded
+        under their new ones, :data:`ase_fluidbed.aliases.KNOB_ALIASES`).
     summarize_kwargs : dict, optional
         Passed to :func:`ase_fluidbed.analysis.summarize_run`.
     force : bool
@@ -227,7 +234,7 @@ def run_point(flow, stokes, seed, *, out_dir, simulate=None, run_settings=None, 
     from .analysis.summary import summarize_run
 
     run_settings = dict(run_settings or {})
-    knobs = dict(knobs or {})
+    knobs = rename_aliases(knobs or {}, KNOB_ALIASES, "run_point")
     recorded = {**run_settings, "knobs": knobs}
     pid = point_id(flow, stokes, seed)
     pdir = Path(out_dir) / "points" / pid
@@ -349,7 +356,8 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
     total_time, dt, sample_interval : float, optional
         Run settings [a/U0] passed to ``simulate`` (None: the callable's default).
     knobs : dict, optional
-        Further keyword arguments of ``simulate``.
+        Further keyword arguments of ``simulate`` (old knob names are passed and recorded
+        under their new ones).
     n_workers : int
         Workers of the local cluster (default 2), one thread each.
     scheduler : None, str, "sync" or distributed.Client
@@ -387,7 +395,7 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
     else:
         points = [(float(f), float(s), int(sd)) for f, s, sd in points]
     run_settings = {"total_time": total_time, "dt": dt, "sample_interval": sample_interval}
-    knobs = dict(knobs or {})
+    knobs = rename_aliases(knobs or {}, KNOB_ALIASES, "run_sweep")
     recorded = {**run_settings, "knobs": knobs}
     rows = {}
     todo = []

@@ -58,6 +58,17 @@ def resolve(name):
     return p.calculator_knobs(), p.timestep, p.integrator
 
 
+def same_case(recorded, settings):
+    """A stored case's settings equal ``settings``, its knob names under today's names.
+
+    The committed summaries were written before the knobs were renamed (``tol``,
+    ``cg_tol`` for ``ewald_tol``, ``solve_rtol``: :mod:`ase_fluidbed.aliases`).
+    """
+    from ase_fluidbed.aliases import normalize_settings
+
+    return recorded is not None and normalize_settings(recorded) == normalize_settings(settings)
+
+
 def case_name(flow, stokes, seed):
     return f"u{flow:g}_St{stokes:g}_seed{seed}"
 
@@ -105,7 +116,7 @@ def run_case(name, flow, stokes, seed, total=TOTAL, t_start=T_START, sample=SAMP
                     stokes=stokes, seed=seed, total_time=total, t_start=t_start,
                     sample_interval=sample)
     out = OUT_ROOT / folder(name) / f"{case_name(flow, stokes, seed)}.json"
-    if out.exists() and json.loads(out.read_text()).get("case") == settings:
+    if out.exists() and same_case(json.loads(out.read_text()).get("case"), settings):
         return None
     run_dir = RUN_ROOT / folder(name) / case_name(flow, stokes, seed)
     t0 = time.perf_counter()

@@ -45,7 +45,8 @@ LOADS = {"gravity": (0.0, 0.0, -1.0), "mean V": None}
 def record_inputs(flow, stokes, t_spin, n_steps):
     """``n_steps`` collision-step inputs after ``t_spin`` a/U0 from the settled bed."""
     atoms = paper_bed()
-    atoms.calc = StokesianCalculator(flow=flow, preset="paper", tol=1e-6, far_field_refresh=0.05)
+    atoms.calc = StokesianCalculator(flow=flow, preset="paper", ewald_tol=1e-6,
+                                     far_field_refresh=0.05)
     dyn = EffectiveStokesDynamics(atoms, timestep=DT, stokes=stokes)
     dyn.run(int(round(t_spin / DT)))
     rec = []

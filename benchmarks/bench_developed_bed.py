@@ -29,11 +29,12 @@ from bench_performance import CHUNK_STEPS, DEVELOPED_STATE, developed_costs  # n
 from ase_fluidbed.presets import PRESETS  # noqa: E402
 
 SETTINGS = {
-    "recommended": dict(tol=1e-6, lub_cutoff=3.5, min_gap=1e-4, far_field_refresh=0.1,
+    "recommended": dict(ewald_tol=1e-6, lub_cutoff=3.5, min_gap=1e-4, far_field_refresh=0.1,
                         far_field_precision="single"),
-    "fastest": dict(tol=1e-5, lub_cutoff=3.5, min_gap=1e-4, far_field_refresh=0.1,
-                    far_field_precision="single", linear_solver="mixed", cg_tol=1e-8),
-    "quick grid's run (tol 1e-6, refresh 0.05)": dict(tol=1e-6, far_field_refresh=0.05),
+    "fastest": dict(ewald_tol=1e-5, lub_cutoff=3.5, min_gap=1e-4, far_field_refresh=0.1,
+                    far_field_precision="single", linear_solver="mixed", solve_rtol=1e-8),
+    # (the label is a key of the committed results: kept as it was)
+    "quick grid's run (tol 1e-6, refresh 0.05)": dict(ewald_tol=1e-6, far_field_refresh=0.05),
 }
 DT = 0.05
 # the presets of the registry, each at its own time step and integrator

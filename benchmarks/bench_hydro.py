@@ -60,7 +60,7 @@ def time_case(name, pos, cell, fixed, chol, tol=1e-6):
 
 
 def _time_case(name, pos, cell, fixed, chol, tol, comps, planar):
-    settings = HydroSettings(tol=tol)
+    settings = HydroSettings(ewald_tol=tol)
     out = {}
     out["mobility_s"] = median_time(lambda: _mobility(pos, cell, tol, None, comps, settings), 5)
     out["mobility_ewald_s"] = median_time(
@@ -85,12 +85,12 @@ def tol_curve(pos, cell, tols):
 
 
 def _tol_curve(pos, cell, tols):
-    ref = mobility_matrix(pos, cell, tol=1e-13)
+    ref = mobility_matrix(pos, cell, ewald_tol=1e-13)
     scale = np.abs(ref).max()
     rows = []
     for tol in tols:
-        t = median_time(lambda: mobility_matrix(pos, cell, tol=tol), 3)
-        err = np.abs(mobility_matrix(pos, cell, tol=tol) - ref).max() / scale
+        t = median_time(lambda: mobility_matrix(pos, cell, ewald_tol=tol), 3)
+        err = np.abs(mobility_matrix(pos, cell, ewald_tol=tol) - ref).max() / scale
         p = ewald_parameters(tuple(cell), tol)
         rows.append(dict(tol=tol, seconds=t, max_rel_error=float(err), xi=p.xi, r_cut=p.r_cut,
                          k_cut=p.k_cut))
@@ -108,7 +108,7 @@ def spacing_curve(pos, cell, spacings):
 
 def _spacing_curve(pos, cell, spacings):
     idx = np.arange(3 * len(pos)).reshape(-1, 3)[:, [0, 2]].ravel()
-    ref = mobility_matrix(pos, cell, tol=1e-13)[np.ix_(idx, idx)]
+    ref = mobility_matrix(pos, cell, ewald_tol=1e-13)[np.ix_(idx, idx)]
     scale = np.abs(ref).max()
     rows = []
     for h in spacings:

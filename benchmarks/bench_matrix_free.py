@@ -74,8 +74,8 @@ def run_one(n, phi, args, chol):
     pos, cell, fixed = scene(n, phi, args.planar)
     comps = (0, 2) if args.planar else (0, 1, 2)
     t0 = time.perf_counter()
-    solver = MatrixFreeSolver(cell, components=comps, tol=args.tol, n=n, backend=args.backend,
-                              gmres_tol=args.gmres_tol, prune=args.prune,
+    solver = MatrixFreeSolver(cell, components=comps, ewald_tol=args.tol, n=n,
+                              backend=args.backend, solve_rtol=args.gmres_tol, prune=args.prune,
                               fixed_block=args.fixed_block, long_wave=args.long_wave, **KNOBS)
     v, info = solver.solve(pos, fixed, flow=FLOW)
     t_mf = time.perf_counter() - t0
@@ -85,7 +85,7 @@ def run_one(n, phi, args, chol):
                gmres_residual=info["residual"], lubrication_nonzeros=info["lubrication_nonzeros"],
                factor=solver.near_field.method)
     if n <= args.dense_max:
-        st = HydroSettings(tol=args.tol, planar=args.planar, far_field="ewald", **KNOBS)
+        st = HydroSettings(ewald_tol=args.tol, planar=args.planar, far_field="ewald", **KNOBS)
         t0 = time.perf_counter()
         ref = solve_terminal_velocities(pos, cell, fixed, st, flow=FLOW).terminal_velocities
         t_d = time.perf_counter() - t0

@@ -110,7 +110,8 @@ def time_matrix_free(pos, cell, fixed, comps, tol, t, out, dense=None):
         out["fast_matvec_error"] = float(np.abs(op.apply(f) - ref).max() / np.abs(ref).max())
     if out.get("with_matrix_free"):
         t0 = time.perf_counter()
-        solver = MatrixFreeSolver(cell, components=comps, tol=tol, n=len(pos), gmres_tol=1e-6)
+        solver = MatrixFreeSolver(cell, components=comps, ewald_tol=tol, n=len(pos),
+                                  solve_rtol=1e-6)
         _, info = solver.solve(pos, fixed, flow=0.3)
         t["matrix_free_step"] = time.perf_counter() - t0
         out["matrix_free_iterations"] = info["iterations"]
@@ -119,7 +120,7 @@ def time_matrix_free(pos, cell, fixed, comps, tol, t, out, dense=None):
 def time_parts(pos, cell, fixed, chol, tol=1e-6, repeat=3, matrix_free=False):
     from ase_fluidbed.threads import kernel_threads, limit_threads
 
-    settings = HydroSettings(tol=tol)
+    settings = HydroSettings(ewald_tol=tol)
     comps = _components(pos, "auto")
     n_unk = len(comps) * len(pos)
     out = dict(n=len(pos), unknowns=n_unk, planar=len(comps) == 2,

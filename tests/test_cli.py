@@ -60,3 +60,26 @@ def test_velocities_refuses_flags_it_cannot_use(capsys):
     for extra in (["--stokes", "3"], ["--integrator", "frozen"]):
         assert main(["velocities", "--flow", "0.3", *extra]) == 2
         assert "does not enter the terminal velocities" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- knob names (issue 16)
+@pytest.mark.parametrize("cmd", ["run", "sweep"])
+def test_old_and_new_knob_flags_give_the_same_knobs(cmd):
+    from ase_fluidbed.cli import _knobs, _resolved
+
+    def resolved(*flags):
+        args = build_parser().parse_args([cmd, *flags])
+        return _knobs(args), _resolved(args)[0]
+
+    old = resolved("--tol", "1e-7", "--cg-tol", "1e-9")
+    new = resolved("--ewald-tol", "1e-7", "--solve-rtol", "1e-9")
+    assert old == new
+    knobs, preset = new
+    assert knobs == {"ewald_tol": 1e-7, "solve_rtol": 1e-9}
+    assert preset.knobs["ewald_tol"] == 1e-7 and preset.knobs["solve_rtol"] == 1e-9
+    assert preset.overrides == ("ewald_tol", "solve_rtol")
+    assert not {"tol", "cg_tol"} & set(preset.simulate_knobs())
+    assert resolved()[1].overrides == ()  # no flag: the preset's own values
+    text = build_parser()._subparsers._group_actions[0].choices[cmd].format_help()
+    for flag in ("--ewald-tol", "--tol", "--solve-rtol", "--cg-tol"):
+        assert flag in text

@@ -565,3 +565,25 @@ def test_large_system_runs():
     res = advance_with_collisions(X, U, 0.5 * U, fixed, L, 0.5, 0.731)
     assert res.n_collisions > 0 and not res.capped and not res.projected
     assert res.max_overlap <= TOL
+
+
+# ---------------------------------------------------------------- knob names (issue 16)
+def test_max_step_overlap_and_its_alias_overlap_tol():
+    # an approaching pair with the event cap at 0: the chords end 0.1 a inside each other;
+    # a bound above that leaves them there, a tighter one is met by the end projection,
+    # the same by either name
+    X = [[0.0, 0.0, 0.0], [2.5, 0.0, 0.0]]
+    U = [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
+    kw = dict(dt=0.3, max_events=0)
+    loose = step(X, U, max_step_overlap=0.5, **kw)
+    tight_new = step(X, U, max_step_overlap=1e-4, **kw)
+    tight_old = step(X, U, overlap_tol=1e-4, **kw)
+    assert loose.capped and loose.max_overlap == pytest.approx(0.1) and not loose.projected
+    assert tight_new.projected and tight_new.max_overlap <= 0.5e-4
+    assert np.array_equal(tight_old.positions, tight_new.positions)
+    assert np.array_equal(tight_old.velocities, tight_new.velocities)
+    assert tight_old.max_overlap == tight_new.max_overlap and tight_old.projected
+    with pytest.raises(TypeError, match="advance_with_collisions got both"):
+        step(X, U, overlap_tol=1e-4, max_step_overlap=1e-4, **kw)
+    with pytest.raises(ValueError, match="max_step_overlap"):
+        step(X, U, max_step_overlap=-1.0, **kw)

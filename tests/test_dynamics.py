@@ -206,3 +206,33 @@ def test_contact_force_vanishes_without_fixed_spheres_in_the_overdamped_limit():
     dyn = EffectiveStokesDynamics(atoms, timestep=0.5, stokes=0.0, load_direction=None)
     for _ in dyn.irun(4):
         assert np.abs(dyn.last_step["contact_force"]).max() < 1e-9
+
+
+# ---------------------------------------------------------------- knob names (issue 16)
+def test_max_step_overlap_alias_reaches_the_collision_step(monkeypatch):
+    import ase_fluidbed.dynamics as dynamics_module
+
+    seen = []
+    real = dynamics_module.advance_with_collisions
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(dynamics_module, "advance_with_collisions", spy)
+    atoms = small_bed()
+    atoms.calc = StokesianCalculator(flow=0.0, preset="paper")
+    old = EffectiveStokesDynamics(atoms, timestep=0.05, stokes=1.0, overlap_tol=1e-7)
+    assert old.max_step_overlap == old.overlap_tol == 1e-7
+    old.run(1)
+    assert seen[-1]["max_step_overlap"] == 1e-7 and "overlap_tol" not in seen[-1]
+    d = old.todict()
+    assert d["max_step_overlap"] == 1e-7 and "overlap_tol" not in d
+    new = EffectiveStokesDynamics(atoms, timestep=0.05, stokes=1.0, max_step_overlap=1e-7)
+    assert new.todict() == d
+    assert EffectiveStokesDynamics(atoms, timestep=0.05, stokes=1.0).max_step_overlap == 1e-9
+    with pytest.raises(TypeError, match="EffectiveStokesDynamics got both"):
+        EffectiveStokesDynamics(atoms, timestep=0.05, stokes=1.0, overlap_tol=1e-7,
+                                max_step_overlap=1e-7)
+    with pytest.raises(AttributeError):
+        new.overlap_tol = 1e-3

@@ -387,3 +387,30 @@ def test_planar_bed_through_the_calculator_matches_the_dense_one():
     assert runs["matrix_free"].calc.solution.components == (0, 2)
     np.testing.assert_allclose(runs["matrix_free"].positions, runs["direct"].positions,
                                rtol=0, atol=1e-7)
+
+
+# ---------------------------------------------------------------- knob names (issue 16)
+def test_matrix_free_takes_the_new_names_and_the_old_ones_as_aliases():
+    from ase_fluidbed.hydro import MatrixFreeSolver
+
+    old = MatrixFreeSolver(CELL, tol=1e-7, gmres_tol=1e-9, n=20)
+    new = MatrixFreeSolver(CELL, ewald_tol=1e-7, solve_rtol=1e-9, n=20)
+    assert old.ewald_tol == old.tol == 1e-7 and old.solve_rtol == old.gmres_tol == 1e-9
+    assert old.operator.params == new.operator.params  # the Ewald accuracy took effect
+    assert old.operator.params != MatrixFreeSolver(CELL, n=20).operator.params
+    with pytest.raises(TypeError, match="MatrixFreeSolver got both"):
+        MatrixFreeSolver(CELL, tol=1e-7, ewald_tol=1e-7)
+    pos = _suspension(np.random.default_rng(2), n=12, close_pairs=2, gap=1e-3)
+    v_old, i_old = matrix_free_terminal_velocities(pos, CELL, None, tol=1e-6, gmres_tol=1e-8,
+                                                   overlap_tol=1e-5)
+    v_new, i_new = matrix_free_terminal_velocities(pos, CELL, None, ewald_tol=1e-6,
+                                                   solve_rtol=1e-8, max_input_overlap=1e-5)
+    assert np.array_equal(v_old, v_new) and i_old["iterations"] == i_new["iterations"]
+    with pytest.raises(TypeError, match="matrix_free_terminal_velocities got both"):
+        matrix_free_terminal_velocities(pos, CELL, None, gmres_tol=1e-8, solve_rtol=1e-8)
+    # the input-overlap bound by its old name takes effect
+    touching = np.array([[1.0, 1.0, 1.0], [3.0 - 1e-4, 1.0, 1.0]])
+    with pytest.raises(ValueError, match="overlap"):
+        matrix_free_terminal_velocities(touching, CELL, None)
+    v, _ = matrix_free_terminal_velocities(touching, CELL, None, overlap_tol=1e-3)
+    assert np.isfinite(v).all()

@@ -276,3 +276,15 @@ def test_spd_inverse_reads_the_upper_triangle_only(dtype, rtol):
     np.testing.assert_allclose(inv @ a, np.eye(60), rtol=0, atol=rtol * 1e2)
     with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
         _spd_inverse(-a, "a test matrix")
+
+
+def test_solver_takes_solve_rtol_and_its_alias_cg_tol():
+    s = HydroSettings(ewald_tol=1e-6)
+    old = TerminalVelocitySolver(s, linear_solver="mixed", cg_tol=1e-9)
+    new = TerminalVelocitySolver(s, linear_solver="mixed", solve_rtol=1e-9)
+    assert old.solve_rtol == new.solve_rtol == old.cg_tol == 1e-9
+    assert TerminalVelocitySolver(s).solve_rtol == 1e-8  # the default, not the alias's
+    with pytest.raises(TypeError, match="TerminalVelocitySolver got both"):
+        TerminalVelocitySolver(s, cg_tol=1e-9, solve_rtol=1e-9)
+    with pytest.raises(ValueError, match="solve_rtol"):
+        TerminalVelocitySolver(s, solve_rtol=2.0)

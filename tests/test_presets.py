@@ -33,7 +33,7 @@ def test_registry_sets_every_knob_and_keeps_the_model():
 def test_resolve_overrides_and_refuses_bad_input():
     p = resolve_preset("paper", tol=1e-7, timestep=0.1)
     assert p.name == "paper" and p.knobs["tol"] == 1e-7 and p.timestep == 0.1
-    assert p.overrides == ("tol", "timestep")
+    assert p.overrides == ("ewald_tol", "timestep")  # records hold the new names
     assert resolve_preset("paper", tol=None).overrides == ()
     with pytest.raises(ValueError, match="unknown preset 'quick'"):
         resolve_preset("quick")
@@ -58,11 +58,11 @@ def test_calculator_defaults_to_fast_and_records_every_resolved_knob():
     assert d["integrator"] == PRESETS["fast"].integrator
     json.dumps(d)  # a record must be JSON-able
     calc = StokesianCalculator(preset="paper", cg_tol=1e-9)
-    assert calc.preset.overrides == ("cg_tol",) and calc.parameters.linear_solver == "direct"
+    assert calc.preset.overrides == ("solve_rtol",) and calc.parameters.linear_solver == "direct"
     calc.set(preset="fast")  # a new preset brings its knobs (and drops the old overrides)
     assert calc.parameters.linear_solver == "mixed" and calc.preset.overrides == ()
     calc.set(tol=1e-7)
-    assert calc.settings.tol == 1e-7 and calc.preset.overrides == ("tol",)
+    assert calc.settings.tol == 1e-7 and calc.preset.overrides == ("ewald_tol",)
 
 
 def test_dynamics_takes_time_step_and_integrator_from_the_preset():
@@ -156,3 +156,62 @@ def test_resolved_presets_and_matrix_free_through_set():
     calc.set(linear_solver="matrix_free")      # the fast preset's single precision yields
     assert calc.parameters.far_field_precision == "double"
     assert calc.implemented_properties == ["terminal_velocities"]
+
+
+# ---------------------------------------------------------------- knob names (issue 16)
+OLD_NAMES = ("tol", "cg_tol", "overlap_tol")
+
+
+def test_presets_record_the_new_knob_names_and_take_the_old_ones():
+    assert "ewald_tol" in CALCULATOR_KNOBS and "solve_rtol" in CALCULATOR_KNOBS
+    assert not set(OLD_NAMES) & set(CALCULATOR_KNOBS)
+    for p in PRESETS.values():
+        d = p.todict()
+        assert not set(OLD_NAMES) & set(d) and not set(OLD_NAMES) & set(p.knobs)
+        assert d["ewald_tol"] == p.knobs["tol"] and d["solve_rtol"] == p.knobs["cg_tol"]
+        assert not set(OLD_NAMES) & set(p.simulate_knobs())
+    old = resolve_preset("fast", tol=1e-7, cg_tol=1e-9)
+    new = resolve_preset("fast", ewald_tol=1e-7, solve_rtol=1e-9)
+    assert old == new and old.knobs["ewald_tol"] == 1e-7 and old.knobs["solve_rtol"] == 1e-9
+    assert old.overrides == ("ewald_tol", "solve_rtol") and old.todict() == new.todict()
+    with pytest.raises(TypeError, match="resolve_preset got both 'ewald_tol' and 'tol'"):
+        resolve_preset("fast", tol=1e-7, ewald_tol=1e-7)
+
+
+def test_calculator_takes_old_names_and_records_only_new_ones():
+    old = StokesianCalculator(preset="paper", tol=1e-7, cg_tol=1e-9, overlap_tol=1e-3)
+    new = StokesianCalculator(preset="paper", ewald_tol=1e-7, solve_rtol=1e-9,
+                              max_input_overlap=1e-3)
+    # each value took effect where it acts
+    assert old.settings.ewald_tol == 1e-7 and old.settings.max_input_overlap == 1e-3
+    assert old.solver.solve_rtol == 1e-9
+    assert old.todict() == new.todict() and old.settings == new.settings
+    d = old.todict()
+    assert not set(OLD_NAMES) & set(d) and not set(OLD_NAMES) & set(old.parameters)
+    assert d["ewald_tol"] == 1e-7 and d["solve_rtol"] == 1e-9 and d["max_input_overlap"] == 1e-3
+    json.dumps(d)
+    calc = StokesianCalculator(preset="paper")
+    calc.set(tol=1e-8, overlap_tol=1e-2)
+    assert calc.settings.ewald_tol == 1e-8 and calc.settings.max_input_overlap == 1e-2
+    assert calc.parameters["ewald_tol"] == 1e-8 and "tol" not in calc.parameters
+    for kwargs in (dict(tol=1e-7, ewald_tol=1e-7), dict(cg_tol=1e-9, solve_rtol=1e-9),
+                   dict(overlap_tol=1e-3, max_input_overlap=1e-3)):
+        with pytest.raises(TypeError, match="StokesianCalculator got both"):
+            StokesianCalculator(**kwargs)
+        with pytest.raises(TypeError, match="StokesianCalculator.set got both"):
+            calc.set(**kwargs)
+
+
+def test_calculator_old_names_give_identical_velocities():
+    atoms = small_bed()
+
+    def velocities(**kw):
+        a = atoms.copy()
+        a.calc = StokesianCalculator(flow=0.6, preset="fast", **kw)
+        return a.calc.get_terminal_velocities(a)
+
+    # the fast preset's mixed solver: one CG iteration meets its 1e-6, 1e-12 needs more
+    old = velocities(tol=1e-3, cg_tol=1e-12)
+    assert np.array_equal(old, velocities(ewald_tol=1e-3, solve_rtol=1e-12))
+    assert not np.array_equal(old, velocities(ewald_tol=1e-3))  # cg_tol took effect
+    assert not np.array_equal(old, velocities(solve_rtol=1e-12))  # tol took effect

@@ -192,3 +192,63 @@ def test_lubrication_coefficients_equal_two_body_minus_rpy_inverse():
     for bad, kw in ((np.nan, {}), (-1.0, {}), (2.5, dict(min_gap=0.0))):
         with pytest.raises(ValueError):
             lubrication_coefficients(bad, **kw)
+
+
+# ---------------------------------------------------------------- knob names (issue 16)
+def test_hydro_settings_take_the_old_names_as_aliases():
+    import dataclasses
+
+    s = HydroSettings(tol=1e-7)
+    assert s.ewald_tol == 1e-7 and s.tol == 1e-7 and s == HydroSettings(ewald_tol=1e-7)
+    o = HydroSettings(overlap_tol=1e-3)
+    assert o.max_input_overlap == 1e-3 and o.overlap_tol == 1e-3
+    assert HydroSettings(1e-7) == s  # positional construction is unchanged
+    names = [f.name for f in dataclasses.fields(HydroSettings)]
+    assert "ewald_tol" in names and "max_input_overlap" in names
+    assert "tol" not in names and "overlap_tol" not in names
+    base = HydroSettings(ewald_tol=1e-8, lub_cutoff=3.0, far_field="ewald")
+    r = dataclasses.replace(base, tol=1e-6)
+    assert r.ewald_tol == 1e-6 and r.lub_cutoff == 3.0 and r.far_field == "ewald"
+    assert dataclasses.replace(base, overlap_tol=0.01).max_input_overlap == 0.01
+    assert dataclasses.replace(base, ewald_tol=1e-5).ewald_tol == 1e-5
+    assert dataclasses.replace(base, lub_cutoff=5.0).ewald_tol == 1e-8
+    with pytest.raises(TypeError, match="'ewald_tol' and 'tol'"):
+        HydroSettings(tol=1e-7, ewald_tol=1e-7)
+    with pytest.raises(TypeError, match="'max_input_overlap' and 'overlap_tol'"):
+        HydroSettings(overlap_tol=1e-3, max_input_overlap=1e-3)
+    with pytest.raises(TypeError, match="'ewald_tol' and 'tol'"):
+        dataclasses.replace(base, tol=1e-6, ewald_tol=1e-5)
+    with pytest.raises(AttributeError):
+        s.tol = 1e-3  # read-only, as the frozen fields
+    with pytest.raises(ValueError, match="ewald_tol"):
+        HydroSettings(tol=-1.0)  # the alias is validated as the field
+
+
+def test_functional_api_old_names_give_identical_results():
+    rng = np.random.default_rng(3)
+    pos = _planar_bed(rng, 10, zmax=10.0)
+    fixed = np.zeros(10, bool)
+    fixed[:2] = True
+    common = dict(far_field="ewald", planar=False)
+    new = terminal_velocities(pos, PAPER_CELL, fixed, flow=0.2, ewald_tol=1e-4, **common)
+    old = terminal_velocities(pos, PAPER_CELL, fixed, flow=0.2, tol=1e-4, **common)
+    tight = terminal_velocities(pos, PAPER_CELL, fixed, flow=0.2, **common)
+    assert np.array_equal(new, old)
+    assert not np.array_equal(old, tight)  # the alias took effect (default 1e-10)
+    assert np.array_equal(resistance_matrix(pos, PAPER_CELL, tol=1e-4, **common),
+                          resistance_matrix(pos, PAPER_CELL, ewald_tol=1e-4, **common))
+    m_old = mobility_matrix(pos, PAPER_CELL, tol=1e-4)
+    assert np.array_equal(m_old, mobility_matrix(pos, PAPER_CELL, ewald_tol=1e-4))
+    assert not np.array_equal(m_old, mobility_matrix(pos, PAPER_CELL))
+    for f in (terminal_velocities, resistance_matrix):
+        with pytest.raises(TypeError, match="got both"):
+            f(pos, PAPER_CELL, *([fixed] if f is terminal_velocities else []),
+              tol=1e-4, ewald_tol=1e-4)
+    with pytest.raises(TypeError, match="mobility_matrix got both"):
+        mobility_matrix(pos, PAPER_CELL, tol=1e-4, ewald_tol=1e-4)
+    # the input-overlap bound, old and new name, through **knobs
+    touching = np.array([[0.0, 0, 0], [2.0 - 1e-4, 0, 0]])
+    with pytest.raises(ValueError, match="overlap"):
+        resistance_matrix(touching, None)  # 1e-4 a > the default 1e-6 a
+    assert np.array_equal(resistance_matrix(touching, None, overlap_tol=1e-3),
+                          resistance_matrix(touching, None, max_input_overlap=1e-3))

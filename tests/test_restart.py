@@ -1,4 +1,5 @@
 """Checkpoint/resume (bitwise), signals and crash safety of a run (runner.simulate_point)."""
+import json
 import os
 import signal
 import subprocess
@@ -116,3 +117,49 @@ def test_sigkill_leaves_readable_trajectory_and_resumable_checkpoint(tmp_path):
     res = simulate_point(total_time=total, out_dir=out, atoms=small_bed(), **RUN)
     assert res["resumed_from"] == pytest.approx(t_ck)
     assert len(read_h5md(res["trajectory"], index=slice(None))) == round(total / 0.5) + 1
+
+
+# ---------------------------------------------------------------- knob names (issue 16)
+def _as_written_before_the_renaming(path, **changes):
+    """Rewrite a checkpoint's settings with the old knob names (``tol``, ``cg_tol``)."""
+    z = dict(np.load(path, allow_pickle=False))
+    settings = json.loads(str(z["settings"]))
+    knobs = settings["knobs"]
+    knobs["tol"] = knobs.pop("ewald_tol")
+    knobs["cg_tol"] = knobs.pop("solve_rtol")
+    knobs.update(changes)
+    z["settings"] = np.array(json.dumps(settings, sort_keys=True))
+    np.savez(path, **z)
+    return settings
+
+
+def test_checkpoint_with_old_knob_names_resumes_bitwise(tmp_path):
+    a = simulate_point(total_time=4.0, out_dir=tmp_path / "a", atoms=small_bed(), **RUN)
+    simulate_point(total_time=2.0, out_dir=tmp_path / "b", atoms=small_bed(), **RUN)
+    ckpt = tmp_path / "b" / "checkpoint.npz"
+    old = _as_written_before_the_renaming(ckpt)
+    assert read_checkpoint(ckpt)["settings"] == old and "tol" in old["knobs"]
+    b = simulate_point(total_time=4.0, out_dir=tmp_path / "b", atoms=small_bed(), **RUN)
+    assert b["resumed_from"] == pytest.approx(2.0)
+    fa = read_h5md(a["trajectory"], index=slice(None))
+    fb = read_h5md(b["trajectory"], index=slice(None))
+    assert len(fa) == len(fb) == 9
+    for x, y in zip(fa, fb):
+        assert np.array_equal(x.positions, y.positions)
+        assert np.array_equal(x.get_velocities(), y.get_velocities())
+    # what the resumed run writes holds the new names
+    knobs = read_checkpoint(ckpt)["settings"]["knobs"]
+    assert "ewald_tol" in knobs and "tol" not in knobs and "cg_tol" not in knobs
+    assert b["settings"]["knobs"] == a["settings"]["knobs"] == knobs
+
+
+def test_checkpoint_with_old_names_and_other_values_is_refused(tmp_path):
+    simulate_point(total_time=0.5, out_dir=tmp_path, atoms=small_bed(), **RUN)
+    _as_written_before_the_renaming(tmp_path / "checkpoint.npz", tol=1e-3)
+    with pytest.raises(ValueError, match="other settings"):
+        simulate_point(total_time=1.0, out_dir=tmp_path, atoms=small_bed(), **RUN)
+    # a knob given by its old name resumes a run whose records hold the new one
+    simulate_point(total_time=0.5, out_dir=tmp_path / "c", atoms=small_bed(), tol=1e-6, **RUN)
+    r = simulate_point(total_time=1.0, out_dir=tmp_path / "c", atoms=small_bed(),
+                       ewald_tol=1e-6, **RUN)
+    assert r["resumed_from"] == pytest.approx(0.5) and r["settings"]["knobs"]["ewald_tol"] == 1e-6

@@ -122,3 +122,70 @@ def test_committed_summaries_without_trajectories_are_skipped(tmp_path):
     assert again.skipped == 1 and again.computed == 0
     other = run_sweep([0.3], [10.0], [0], **dict(kw, total_time=50.0))
     assert other.computed == 1
+
+
+# ---------------------------------------------------------------- knob names (issue 16)
+COMMITTED = Path(__file__).resolve().parents[1] / "results" / "paper_full" / "points"
+
+
+def _today_fast_settings():
+    """The run settings ``ase-fluidbed sweep --grid full`` records today (cli._cmd_sweep)."""
+    from ase_fluidbed.presets import PRESETS
+    from ase_fluidbed.sweep import FULL_RUN
+
+    fast = PRESETS["fast"]
+    return {**FULL_RUN, "dt": fast.timestep, "knobs": fast.simulate_knobs()}
+
+
+def test_committed_point_with_old_knob_names_is_still_skipped(tmp_path):
+    import shutil
+
+    src = COMMITTED / "u0.2_St10_seed0"
+    if not (src / "summary.json").exists():
+        pytest.skip("the committed results/paper_full points are not in this checkout")
+    stored = json.loads((src / "summary.json").read_text())
+    old_knobs = stored["settings"]["run"]["knobs"]
+    assert "tol" in old_knobs and "cg_tol" in old_knobs  # written before the renaming
+    assert "ewald_tol" not in old_knobs
+    today = _today_fast_settings()
+    assert "ewald_tol" in today["knobs"] and "tol" not in today["knobs"]
+    s = load_valid_summary(src, 0.2, 10.0, 0, today)
+    assert s is not None and s["point_id"] == "u0.2_St10_seed0"
+    # normalising does not accept anything: another Ewald tolerance is another setting
+    other = {**today, "knobs": {**today["knobs"], "ewald_tol": 1e-6}}
+    assert load_valid_summary(src, 0.2, 10.0, 0, other) is None
+    # a rerun of the sweep over a copy of the committed point skips it
+    pdir = tmp_path / "points" / "u0.2_St10_seed0"
+    pdir.mkdir(parents=True)
+    shutil.copy(src / "summary.json", pdir / "summary.json")
+
+    def never(*a, **k):
+        raise AssertionError("the committed point was recomputed")
+
+    res = run_sweep(None, None, points=[(0.2, 10.0, 0)], out_dir=tmp_path, simulate=never,
+                    total_time=today["total_time"], dt=today["dt"],
+                    sample_interval=today["sample_interval"], knobs=today["knobs"],
+                    scheduler="sync", retries=0, progress=False)
+    assert res.skipped == 1 and res.computed == 0 and res.failed == 0
+
+
+def test_sweep_passes_and_records_the_new_knob_names(tmp_path):
+    seen = {}
+
+    def simulate(flow, stokes, *, seed, out_dir, **kw):
+        seen.update(kw)
+        return synthetic_simulate_point(flow, stokes, seed=seed, out_dir=out_dir, n_mobile=16,
+                                        **{k: v for k, v in kw.items()
+                                           if k in ("total_time", "dt", "sample_interval")})
+
+    kw = dict(out_dir=tmp_path, simulate=simulate, run_settings=SETTINGS,
+              summarize_kwargs=FAST)
+    s = run_point(0.2, 10.0, 0, knobs={"tol": 1e-6, "cg_tol": 1e-9}, **kw)
+    assert seen["ewald_tol"] == 1e-6 and seen["solve_rtol"] == 1e-9 and "tol" not in seen
+    assert s["settings"]["run"]["knobs"] == {"ewald_tol": 1e-6, "solve_rtol": 1e-9}
+    # the same settings under either name: skipped
+    assert run_point(0.2, 10.0, 0, knobs={"ewald_tol": 1e-6, "solve_rtol": 1e-9},
+                     **kw)["skipped"] is True
+    assert run_point(0.2, 10.0, 0, knobs={"tol": 1e-6, "cg_tol": 1e-9}, **kw)["skipped"] is True
+    with pytest.raises(TypeError, match="got both"):
+        run_point(0.2, 10.0, 0, knobs={"tol": 1e-6, "ewald_tol": 1e-6}, **kw)

@@ -52,10 +52,11 @@ Scheme of :func:`advance_with_collisions` (one call per time step ``dt``)
    next step could not resolve either, are held (3b), so that a resting bed reports
    ``U ~ 0``, not the ``V`` pressing it.  If the event cap was hit the chords are
    followed to ``dt`` (``capped=True``).  Any pair still overlapping by more than
-   ``overlap_tol`` is pushed apart along its line of centres (fixed spheres do not move,
-   ``projected=True``) until no overlap exceeds ``overlap_tol / 2``.  So after every
-   step ``max_overlap <= overlap_tol`` (default ``1e-9 a``; in practice ~``3e-11 a``:
-   contacts are resolved to ``overlap_tol / 8``, the end projection rarely acts).
+   ``max_step_overlap`` (old name ``overlap_tol``, an accepted alias) is pushed apart
+   along its line of centres (fixed spheres do not move, ``projected=True``) until no
+   overlap exceeds ``max_step_overlap / 2``.  So after every step ``max_overlap <=
+   max_step_overlap`` (default ``1e-9 a``; in practice ~``3e-11 a``: contacts are
+   resolved to ``max_step_overlap / 8``, the end projection rarely acts).
 
 Accuracy and limits.  A contact is located on the chord, which deviates from the exact
 exponential path by at most ``dt^2 |U - V| / (8 St)``: contact time and place have an

@@ -5,6 +5,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..aliases import STEP_ALIASES, accepts_aliases
 from .flight import free_flight
 from .kernel import _step_kernel
 from .neighbours import _build_pairs
@@ -28,7 +29,7 @@ class CollisionStepResult(NamedTuple):
         Elastic momentum exchanges performed (mobile-mobile and mobile-fixed).
     max_overlap : float
         Largest ``contact - distance`` over all pairs and images at the end [a]
-        (``0`` if none overlaps); ``<= overlap_tol`` unless ``projected`` failed.
+        (``0`` if none overlaps); ``<= max_step_overlap`` unless ``projected`` failed.
     n_events : int
         Times of impact processed by the event loop (bounded by ``max_events``).
     capped : bool
@@ -101,8 +102,9 @@ def as_load_direction(load_direction):
     return np.ascontiguousarray(load)
 
 
+@accepts_aliases(STEP_ALIASES, "advance_with_collisions")
 def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact=2.0,
-                            overlap_tol=1e-9, max_events=None, record=False,
+                            max_step_overlap=1e-9, max_events=None, record=False,
                             load_direction=None):
     """Advance hard spheres over one time step with elastic collisions inside the step.
 
@@ -142,11 +144,12 @@ def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact
         ``inf``: ballistic).
     contact : float, optional
         Contact distance of the centres [a] (``2`` for unit spheres).
-    overlap_tol : float, optional
+    max_step_overlap : float, optional
         Largest overlap ``contact - distance`` [a] any pair may have after the step;
         ``> 0``.  Guaranteed by the end-of-step projection (``max_overlap <=
-        overlap_tol``); values below the round-off of the coordinates
+        max_step_overlap``); values below the round-off of the coordinates
         (``~1e-15 max|x|``) cannot be met.  Pre-existing overlaps are removed too.
+        ``overlap_tol``: accepted alias of ``max_step_overlap``.
     max_events : int, optional
         Cap of time-of-impact events per step (default ``64 N + 1000``).  When reached
         the rest of the step follows the current chords and overlaps are projected away
@@ -173,7 +176,7 @@ def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact
     ------
     ValueError
         For wrong shapes, non-finite values, ``dt <= 0``, ``stokes < 0`` or NaN, a cell
-        length below ``contact``, ``overlap_tol <= 0``, or steps so long that a sphere
+        length below ``contact``, ``max_step_overlap <= 0``, or steps so long that a sphere
         would cross the periodic cell many times (image search; reduce ``dt``).
 
     Notes
@@ -199,9 +202,10 @@ def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact
     stokes = float(stokes)
     if not stokes >= 0:
         raise ValueError(f"stokes (St) must be >= 0, got {stokes!r}")
-    overlap_tol = float(overlap_tol)
-    if not (np.isfinite(overlap_tol) and overlap_tol > 0):
-        raise ValueError(f"overlap_tol must be a finite length > 0 [a], got {overlap_tol!r}")
+    max_step_overlap = float(max_step_overlap)
+    if not (np.isfinite(max_step_overlap) and max_step_overlap > 0):
+        raise ValueError(f"max_step_overlap (alias overlap_tol) must be a finite length > 0 "
+                         f"[a], got {max_step_overlap!r}")
     if periodic and n > 0:
         # Every image of every neighbour within contact + 3 chords is a candidate: chords
         # many cell lengths long would enumerate millions of images per pair.
@@ -220,8 +224,8 @@ def advance_with_collisions(positions, U, V, fixed, cell, dt, stokes, *, contact
     if max_events < 0:
         raise ValueError(f"max_events must be >= 0, got {max_events}")
     load = np.zeros(3) if load_direction is None else as_load_direction(load_direction)
-    cfg = StepConfig(L, periodic, dt, stokes, contact, overlap_tol, max_events, bool(record),
-                     load)
+    cfg = StepConfig(L, periodic, dt, stokes, contact, max_step_overlap, max_events,
+                     bool(record), load)
     Xo, Uo, cnt, max_ov, capped, projected, log_t, log_ij = _step_kernel(X, U, V, fixed, cfg)
     log = None
     if record:

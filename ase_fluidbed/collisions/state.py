@@ -36,7 +36,8 @@ class StepConfig(NamedTuple):
     contact: float
     """contact distance of the centres [a]"""
     overlap_tol: float
-    """largest overlap allowed after the step [a]"""
+    """largest overlap allowed after the step [a] (``max_step_overlap`` of
+    :func:`~.api.advance_with_collisions`)"""
     max_events: int
     record: bool
     load: np.ndarray

@@ -21,7 +21,7 @@ size where ``step_matrix_free_s < step_direct_s``)."""
 
 MATRIX_FREE_GMRES_TOL = 1e-7
 """Loosest GMRES tolerance of the matrix-free path in :class:`~.resistance.TerminalVelocitySolver`
-(``min(cg_tol, this)``): at a relative residual of 1e-6 the velocities of a 3D bed of 2000
+(``min(solve_rtol, this)``): at a relative residual of 1e-6 the velocities of a 3D bed of 2000
 spheres (phi = 0.3) were 7.1e-5 of max |V| from the dense solve, of a planar one 1.1e-4."""
 
 DENSE_PEAK_MATRICES = 4

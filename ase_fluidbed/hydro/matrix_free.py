@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..aliases import MATRIX_FREE_ALIASES, accepts_aliases
 from .fast_ewald import FastEwaldMobility
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_sparse
 from .near_field import DEFAULT_PRUNE, NearFieldFactor
@@ -94,8 +95,9 @@ class MatrixFreeSolver:
         Periodic lengths [a].
     components : tuple of int
         ``(0, 1, 2)`` or ``(0, 2)`` (planar scenes).
-    tol : float
+    ewald_tol : float
         Ewald accuracy of the ``M^inf`` products (and of ``M_FF``) [1/(6 pi mu a)].
+        ``tol``: accepted alias of ``ewald_tol``.
     n : int
         Number of spheres (balances the Ewald splitting).
     lubrication : bool
@@ -113,8 +115,9 @@ class MatrixFreeSolver:
     fixed_block : "dense" | "self"
         The preconditioner's mobility of the fixed spheres: their dense ``M^inf_FF`` (up to
         :data:`FIXED_DENSE_MAX` unknowns) or ``m0 I``.
-    gmres_tol : float
-        Relative residual ``||b - A x|| / ||b||`` of GMRES.
+    solve_rtol : float
+        Relative residual ``||b - A x|| / ||b||`` (dimensionless) at which GMRES stops.
+        ``gmres_tol``: accepted alias of ``solve_rtol``.
     restart, maxiter : int
         GMRES restart length and number of restart cycles.
     pair_skin : float
@@ -123,18 +126,26 @@ class MatrixFreeSolver:
         Wavenumber [1/a] below which the reciprocal-space part of ``M^inf`` enters the
         preconditioner's ``M~_MM`` exactly (a low-rank term, by Woodbury's identity with the
         sparse factor; :func:`long_wave_basis`); 0: ``M~_MM = m0 I`` only.
+
+    Attributes
+    ----------
+    ewald_tol, solve_rtol : float
+        As given (``tol``, ``gmres_tol``: their read-only aliases).
     """
 
-    def __init__(self, cell, *, components=(0, 1, 2), tol=1e-6, n=1000, lubrication=True,
+    @accepts_aliases({k: MATRIX_FREE_ALIASES[k] for k in ("tol", "gmres_tol")},
+                     "MatrixFreeSolver")
+    def __init__(self, cell, *, components=(0, 1, 2), ewald_tol=1e-6, n=1000, lubrication=True,
                  lub_cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP, backend="auto",
                  prune=DEFAULT_PRUNE, self_mobility=0.5, factor_method="auto",
-                 fixed_block="self", gmres_tol=1e-8, restart=60, maxiter=20, pair_skin=0.5,
+                 fixed_block="self", solve_rtol=1e-8, restart=60, maxiter=20, pair_skin=0.5,
                  nthreads=1, long_wave=DEFAULT_LONG_WAVE):
         cell = check_cell(cell)
         if cell is None:
             raise ValueError("the matrix-free solve needs a periodic cell (spectral Ewald)")
-        if not (0 < gmres_tol < 1):
-            raise ValueError(f"gmres_tol must be in (0, 1), got {gmres_tol!r}")
+        if not (0 < solve_rtol < 1):
+            raise ValueError(f"solve_rtol (alias gmres_tol) must be in (0, 1), got "
+                             f"{solve_rtol!r}")
         if fixed_block not in FIXED_BLOCKS:
             raise ValueError(f"fixed_block must be one of {FIXED_BLOCKS}, got {fixed_block!r}")
         if not self_mobility > 0:
@@ -142,20 +153,30 @@ class MatrixFreeSolver:
         self.cell = cell
         self.components = tuple(components)
         self.nc = len(self.components)
-        self.tol = float(tol)
+        self.ewald_tol = float(ewald_tol)
         self.lubrication = bool(lubrication)
         self.lub_cutoff, self.min_gap = float(lub_cutoff), float(min_gap)
         self.m0 = float(self_mobility)
         self.long_wave = float(long_wave)
         self.fixed_block = fixed_block
-        self.gmres_tol, self.restart, self.maxiter = float(gmres_tol), int(restart), int(maxiter)
-        self.operator = FastEwaldMobility(cell, tol, components=self.components, backend=backend,
-                                          n=n, nthreads=nthreads)
+        self.solve_rtol, self.restart, self.maxiter = float(solve_rtol), int(restart), int(maxiter)
+        self.operator = FastEwaldMobility(cell, ewald_tol, components=self.components,
+                                          backend=backend, n=n, nthreads=nthreads)
         self.lub_pairs = VerletPairs(self.lub_cutoff, pair_skin)
         self.near_field = NearFieldFactor(min(prune, self.lub_cutoff), 1.0 / self.m0,
                                           min_gap=self.min_gap, components=self.components,
                                           method=factor_method, skin=pair_skin)
         self._ff = self._ff_key = None
+
+    @property
+    def tol(self):
+        """Accepted alias of ``ewald_tol`` (read-only)."""
+        return self.ewald_tol
+
+    @property
+    def gmres_tol(self):
+        """Accepted alias of ``solve_rtol`` (read-only)."""
+        return self.solve_rtol
 
     def _lubrication(self, pos, overlap_tol):
         n = pos.shape[0] * self.nc
@@ -179,16 +200,18 @@ class MatrixFreeSolver:
         from .ewald import periodic_mobility
 
         pf = np.ascontiguousarray(pos[fixed])
-        key = (pf.tobytes(), self.tol)
+        key = (pf.tobytes(), self.ewald_tol)
         if self._ff_key != key:
-            m = periodic_mobility(pf, self.cell, tol=self.tol, components=self.components)
+            m = periodic_mobility(pf, self.cell, tol=self.ewald_tol, components=self.components)
             self._ff = cho_factor(m, lower=True, check_finite=False)
             self._ff_key = key
         return lambda r: cho_solve(self._ff, r, check_finite=False)
 
+    @accepts_aliases({"overlap_tol": "max_input_overlap"}, "MatrixFreeSolver.solve")
     def solve(self, positions, fixed, *, flow=0.0, gravity=-1.0, fixed_velocity=None,
-              overlap_tol=DEFAULT_OVERLAP_TOL, x0=None):
-        """Terminal velocities at ``positions``; see :func:`matrix_free_terminal_velocities`."""
+              max_input_overlap=DEFAULT_OVERLAP_TOL, x0=None):
+        """Terminal velocities at ``positions``; see :func:`matrix_free_terminal_velocities`
+        (``overlap_tol``: accepted alias of ``max_input_overlap``)."""
         pos = check_positions(positions)
         n, nc = pos.shape[0], self.nc
         fixed = np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool).reshape(n)
@@ -197,7 +220,7 @@ class MatrixFreeSolver:
             raise ValueError("all spheres are fixed: there is nothing to move")
         if not (np.isfinite(flow) and np.isfinite(gravity)):
             raise ValueError(f"flow and gravity must be finite, got {flow!r}, {gravity!r}")
-        lub = self._lubrication(pos, overlap_tol).tocsr()
+        lub = self._lubrication(pos, max_input_overlap).tocsr()
         self.operator.matvec(pos, np.zeros((n, nc)))  # binds the positions (pairs, points)
         rows_m, rows_f = _rows(mob, nc), _rows(fixed, nc)
         nm = rows_m.size
@@ -314,15 +337,15 @@ class MatrixFreeSolver:
             x0 = np.asarray(x0, float).ravel()
             if x0.shape != (size,):
                 raise ValueError(f"x0 must have shape ({size},), got {x0.shape}")
-        z, info = gmres(a_op, b, x0=x0, M=m_op, rtol=self.gmres_tol, atol=0.0,
+        z, info = gmres(a_op, b, x0=x0, M=m_op, rtol=self.solve_rtol, atol=0.0,
                         restart=self.restart, maxiter=self.maxiter, callback=callback,
                         callback_type="pr_norm")
         # the true residual (GMRES monitors its preconditioned one): one more product
         true_res = float(np.linalg.norm(b - apply(z)) / max(np.linalg.norm(b), 1e-300))
-        if info != 0 or true_res > 10 * self.gmres_tol:
-            raise RuntimeError(f"GMRES did not reach gmres_tol={self.gmres_tol:g} in "
+        if info != 0 or true_res > 10 * self.solve_rtol:
+            raise RuntimeError(f"GMRES did not reach solve_rtol={self.solve_rtol:g} in "
                                f"{count[0]} iterations (residual {true_res:.2e}); raise "
-                               "maxiter or loosen gmres_tol")
+                               "maxiter or loosen solve_rtol")
         return z, dict(iterations=count[0], residual=true_res)
 
 
@@ -392,10 +415,12 @@ def long_wave_basis(positions, cell, xi, k_max, components=(0, 1, 2)):
     return u.reshape(nc * n, -1), block_diag(*weights)
 
 
+@accepts_aliases(MATRIX_FREE_ALIASES, "matrix_free_terminal_velocities")
 def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity=-1.0,
-                                    tol=1e-6, lub_cutoff=DEFAULT_CUTOFF,
-                                    min_gap=DEFAULT_MIN_GAP, overlap_tol=DEFAULT_OVERLAP_TOL,
-                                    fixed_velocity=None, gmres_tol=1e-8, lubrication=True,
+                                    ewald_tol=1e-6, lub_cutoff=DEFAULT_CUTOFF,
+                                    min_gap=DEFAULT_MIN_GAP,
+                                    max_input_overlap=DEFAULT_OVERLAP_TOL,
+                                    fixed_velocity=None, solve_rtol=1e-8, lubrication=True,
                                     x0=None, planar=False, solver=None, **knobs):
     """Terminal velocities of eq. (2) with ``R = (M^inf)^-1 + R_lub``, matrix-free.
 
@@ -411,14 +436,17 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
         ``u^inf`` along +z [U0].
     gravity : float
         Gravity force along z on each mobile sphere [6 pi mu a U0].
-    tol : float
-        Ewald accuracy of the ``M^inf`` products.
-    lub_cutoff, min_gap, overlap_tol : float
-        As for :class:`~.resistance.HydroSettings` [a] (``overlap_tol=None``: not checked).
+    ewald_tol : float
+        Ewald accuracy of the ``M^inf`` products [1/(6 pi mu a)].  ``tol``: accepted
+        alias of ``ewald_tol``.
+    lub_cutoff, min_gap, max_input_overlap : float
+        As for :class:`~.resistance.HydroSettings` [a] (``max_input_overlap=None``: not
+        checked).  ``overlap_tol``: accepted alias of ``max_input_overlap``.
     fixed_velocity : array_like, shape (3,) or (N_F, 3), optional
         Velocity of the fixed spheres [U0] (default 0).
-    gmres_tol : float
-        Relative residual of the GMRES solve.
+    solve_rtol : float
+        Relative residual (dimensionless) at which GMRES stops.  ``gmres_tol``: accepted
+        alias of ``solve_rtol``.
     lubrication : bool
         Include ``R_lub`` (``False``: the far field only).
     x0 : ndarray, optional
@@ -429,7 +457,7 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
     solver : MatrixFreeSolver, optional
         A solver built for this cell and these knobs (reused along a trajectory); the
         knobs above other than ``flow``, ``gravity``, ``fixed_velocity``,
-        ``overlap_tol`` and ``x0`` are then its own.
+        ``max_input_overlap`` and ``x0`` are then its own.
     **knobs
         Further :class:`MatrixFreeSolver` parameters (``backend``, ``prune``,
         ``self_mobility``, ``factor_method``, ``fixed_block``, ``restart``, ``maxiter``).
@@ -448,18 +476,19 @@ def matrix_free_terminal_velocities(positions, cell, fixed, *, flow=0.0, gravity
     Raises
     ------
     RuntimeError
-        If GMRES does not reach ``gmres_tol``.
+        If GMRES does not reach ``solve_rtol``.
     """
     from ..threads import kernel_threads, limit_threads
 
     pos = check_positions(positions)
     if solver is None:
-        solver = MatrixFreeSolver(cell, components=(0, 2) if planar else (0, 1, 2), tol=tol,
-                                  n=pos.shape[0], lubrication=lubrication,
-                                  lub_cutoff=lub_cutoff, min_gap=min_gap, gmres_tol=gmres_tol,
-                                  **knobs)
+        solver = MatrixFreeSolver(cell, components=(0, 2) if planar else (0, 1, 2),
+                                  ewald_tol=ewald_tol, n=pos.shape[0], lubrication=lubrication,
+                                  lub_cutoff=lub_cutoff, min_gap=min_gap,
+                                  solve_rtol=solve_rtol, **knobs)
     elif knobs:
         raise TypeError(f"{sorted(knobs)} are the solver's own; build the solver with them")
     with limit_threads(kernel_threads(len(solver.components) * pos.shape[0])):
         return solver.solve(pos, fixed, flow=flow, gravity=gravity,
-                            fixed_velocity=fixed_velocity, overlap_tol=overlap_tol, x0=x0)
+                            fixed_velocity=fixed_velocity, max_input_overlap=max_input_overlap,
+                            x0=x0)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from ..aliases import KNOB_ALIASES, accepts_aliases, dataclass_aliases
 from ..geometry.periodic import is_planar as _is_planar
 from .ewald import free_space_mobility, periodic_mobility
 from .planar_table import planar_periodic_mobility
@@ -74,11 +75,11 @@ def far_field_method(cell, comps, settings):
     if settings.far_field == "ewald" or comps != (0, 2):
         return "ewald"
     usable = cell[0] >= 4.0 and cell[2] >= 4.0 and settings.xi is None
-    spacing = settings.table_spacing or table_spacing_for(settings.tol)
+    spacing = settings.table_spacing or table_spacing_for(settings.ewald_tol)
     if settings.far_field == "table":
         if not usable or spacing is None:
             raise ValueError("far_field='table' needs a planar scene with Lx, Lz >= 4 and "
-                             "table_spacing set (or a tol >= 1e-7)")
+                             "table_spacing set (or an ewald_tol >= 1e-7)")
         return "table"
     return "table" if usable and spacing is not None else "ewald"
 
@@ -90,7 +91,7 @@ def _mobility(pos, cell, tol, xi, comps, settings=None, upper_only=False):
             raise ValueError("xi (the Ewald splitting) needs a periodic cell; this scene has none")
         return free_space_mobility(pos, components=comps)
     if method == "table":
-        spacing = settings.table_spacing or table_spacing_for(settings.tol)
+        spacing = settings.table_spacing or table_spacing_for(settings.ewald_tol)
         return planar_periodic_mobility(pos, cell, tol=tol, spacing=spacing,
                                         upper_only=upper_only)
     return periodic_mobility(pos, cell, tol=tol, xi=xi, components=comps)
@@ -121,7 +122,11 @@ def _spd_inverse(a, what, dtype=None):
     return out
 
 
-def mobility_matrix(positions, cell=None, *, tol=1e-10, xi=None):
+_TOL_ALIAS = {"tol": "ewald_tol"}
+
+
+@accepts_aliases(_TOL_ALIAS, "mobility_matrix")
+def mobility_matrix(positions, cell=None, *, ewald_tol=1e-10, xi=None):
     """Far-field RPY mobility ``M^inf`` of all spheres (Beenakker 1986 when periodic).
 
     Parameters
@@ -130,8 +135,9 @@ def mobility_matrix(positions, cell=None, *, tol=1e-10, xi=None):
         Sphere centres [a].
     cell : array_like, shape (3,) or diagonal (3, 3), optional
         Orthorhombic periodic lengths [a]; ``None`` for free space.
-    tol : float
+    ewald_tol : float
         Ewald accuracy [1/(6 pi mu a)]; chooses the splitting parameter and cutoffs.
+        ``tol``: accepted alias of ``ewald_tol``.
     xi : float, optional
         Override the Ewald splitting parameter [1/a] (for tests).
 
@@ -141,9 +147,14 @@ def mobility_matrix(positions, cell=None, *, tol=1e-10, xi=None):
         Interleaved mobility [1/(6 pi mu a)]; an isolated sphere has ``M = I``.
     """
     pos = check_positions(positions)
-    return _mobility(pos, check_cell(cell), tol, xi, (0, 1, 2))
+    return _mobility(pos, check_cell(cell), ewald_tol, xi, (0, 1, 2))
 
 
+#: Old field names of :class:`HydroSettings` (accepted aliases, :mod:`ase_fluidbed.aliases`).
+HYDRO_ALIASES = {k: KNOB_ALIASES[k] for k in ("tol", "overlap_tol")}
+
+
+@dataclass_aliases(HYDRO_ALIASES)
 @dataclass(frozen=True)
 class HydroSettings:
     """Every approximation knob of the hydrodynamics, validated at construction.
@@ -151,10 +162,15 @@ class HydroSettings:
     The functional API keeps its own tight defaults and knows nothing of the presets of
     :mod:`ase_fluidbed.presets` (which configure the ASE calculator and the dynamics).
 
+    The old names ``tol`` and ``overlap_tol`` are accepted aliases of ``ewald_tol`` and
+    ``max_input_overlap`` in construction (also through ``dataclasses.replace``) and
+    readable as read-only attributes; giving both raises ``TypeError``.
+
     Attributes
     ----------
-    tol : float
-        Ewald accuracy of ``M^inf`` [1/(6 pi mu a)].
+    ewald_tol : float
+        Ewald accuracy of ``M^inf`` [1/(6 pi mu a)].  ``tol``: accepted alias of
+        ``ewald_tol``.
     xi : float or None
         Ewald splitting parameter override [1/a].
     lubrication : bool
@@ -163,46 +179,48 @@ class HydroSettings:
         Centre distance [a] below which pairs get lubrication.
     min_gap : float
         Smallest gap [a] in the two-body functions (paper appendix B cut-off length).
-    overlap_tol : float
-        Largest accepted overlap [a]; larger overlaps raise ``ValueError``.
+    max_input_overlap : float
+        Largest overlap [a] of the input positions accepted; larger overlaps raise
+        ``ValueError``.  ``overlap_tol``: accepted alias of ``max_input_overlap``.
     planar : "auto" | bool
         Solve only the ``(x, z)`` system when all spheres share one ``y``.
     far_field : "auto" | "ewald" | "table"
         How the periodic ``M^inf`` of a planar scene is built: direct Ewald sums, or
         interpolation in a per-cell table of the pair tensor (:mod:`.planar_table`);
-        ``"auto"`` takes the table when its interpolation error can be kept below ``tol``
-        with a grid spacing >= 0.05 a (``tol >= ~6e-8``).
+        ``"auto"`` takes the table when its interpolation error can be kept below
+        ``ewald_tol`` with a grid spacing >= 0.05 a (``ewald_tol >= ~6e-8``).
     table_spacing : float or None
-        Grid spacing [a] of the planar table (None: chosen from ``tol``).
+        Grid spacing [a] of the planar table (None: chosen from ``ewald_tol``).
     far_field_precision : "double" | "single"
         Arithmetic of the inversion ``(M^inf)^-1`` (LAPACK ``potrf``/``potri``).  The far
         field is smooth and well conditioned, so single precision (~2x faster) costs an
-        error of ~``cond(M^inf) * 6e-8`` relative; measured against ``tol`` in
+        error of ~``cond(M^inf) * 6e-8`` relative; measured against ``ewald_tol`` in
         ``benchmarks/bench_performance.py``.  Lubrication and the solve stay double.
     """
 
-    tol: float = 1e-10
+    ewald_tol: float = 1e-10
     xi: float | None = None
     lubrication: bool = True
     lub_cutoff: float = DEFAULT_CUTOFF
     min_gap: float = DEFAULT_MIN_GAP
-    overlap_tol: float = DEFAULT_OVERLAP_TOL
+    max_input_overlap: float = DEFAULT_OVERLAP_TOL
     planar: object = "auto"
     far_field: str = "auto"
     table_spacing: float | None = None
     far_field_precision: str = "double"
 
     def __post_init__(self):
-        if not (np.isfinite(self.tol) and self.tol > 0):
-            raise ValueError(f"tol must be positive, got {self.tol!r}")
+        if not (np.isfinite(self.ewald_tol) and self.ewald_tol > 0):
+            raise ValueError(f"ewald_tol (alias tol) must be positive, got {self.ewald_tol!r}")
         if self.xi is not None and not self.xi > 0:
             raise ValueError(f"xi must be positive, got {self.xi!r}")
         if not self.lub_cutoff > 2.0:
             raise ValueError(f"lub_cutoff must exceed 2 (contact), got {self.lub_cutoff!r}")
         if not self.min_gap > 0:
             raise ValueError(f"min_gap must be positive, got {self.min_gap!r}")
-        if not self.overlap_tol >= 0:
-            raise ValueError(f"overlap_tol must be >= 0, got {self.overlap_tol!r}")
+        if not self.max_input_overlap >= 0:
+            raise ValueError(f"max_input_overlap (alias overlap_tol) must be >= 0 [a], got "
+                             f"{self.max_input_overlap!r}")
         if self.planar not in ("auto", True, False):
             raise ValueError(f"planar must be 'auto', True or False, got {self.planar!r}")
         if self.far_field not in ("auto", "ewald", "table"):
@@ -221,7 +239,8 @@ def far_field_resistance(positions, cell, settings, comps):
     """
     check_dense_fits(len(comps) * len(positions))
     # the inversion reads the upper triangle only
-    m = _mobility(positions, cell, settings.tol, settings.xi, comps, settings, upper_only=True)
+    m = _mobility(positions, cell, settings.ewald_tol, settings.xi, comps, settings,
+                  upper_only=True)
     dtype = np.float32 if settings.far_field_precision == "single" else np.float64
     return _spd_inverse(m, "the far-field mobility M^inf", dtype)
 
@@ -245,10 +264,11 @@ def assemble_resistance(positions, cell, settings, comps, far_inverse=None, over
     return r
 
 
-def resistance_matrix(positions, cell=None, *, tol=1e-10, lubrication=True, **knobs):
+@accepts_aliases(_TOL_ALIAS, "resistance_matrix")
+def resistance_matrix(positions, cell=None, *, ewald_tol=1e-10, lubrication=True, **knobs):
     """Stokesian-dynamics resistance ``R = (M^inf)^-1 + R_lub`` (paper eq. A6).
 
-    Tight defaults (Ewald ``tol=1e-10``), independent of the calculator's presets.
+    Tight defaults (``ewald_tol=1e-10``), independent of the calculator's presets.
 
     Parameters
     ----------
@@ -256,12 +276,13 @@ def resistance_matrix(positions, cell=None, *, tol=1e-10, lubrication=True, **kn
         Sphere centres [a].
     cell : array_like, shape (3,), optional
         Orthorhombic periodic lengths [a]; ``None`` for free space.
-    tol : float
-        Ewald accuracy.
+    ewald_tol : float
+        Ewald accuracy [1/(6 pi mu a)].  ``tol``: accepted alias of ``ewald_tol``.
     lubrication : bool
         Include ``R_lub``.
     **knobs
-        Further :class:`HydroSettings` fields (``lub_cutoff``, ``min_gap``, ``xi``, ...).
+        Further :class:`HydroSettings` fields (``lub_cutoff``, ``min_gap``, ``xi``,
+        ``max_input_overlap``, ...; their old names are accepted aliases).
 
     Returns
     -------
@@ -270,10 +291,10 @@ def resistance_matrix(positions, cell=None, *, tol=1e-10, lubrication=True, **kn
     """
     from ..threads import kernel_threads, limit_threads
 
-    settings = HydroSettings(tol=tol, lubrication=lubrication, **knobs)
+    settings = HydroSettings(ewald_tol=ewald_tol, lubrication=lubrication, **knobs)
     pos = check_positions(positions)
     c = check_cell(cell)
-    check_overlaps(pos, c, settings.overlap_tol)
+    check_overlaps(pos, c, settings.max_input_overlap)
     with limit_threads(kernel_threads(3 * len(pos))):
         return assemble_resistance(pos, c, settings, (0, 1, 2))
 
@@ -376,7 +397,7 @@ def solve_terminal_velocities(positions, cell, fixed, settings, *, flow=0.0, gra
     if check:
         positions = check_positions(positions)
         cell = check_cell(cell)
-        check_overlaps(positions, cell, settings.overlap_tol)
+        check_overlaps(positions, cell, settings.max_input_overlap)
     with limit_threads(kernel_threads(len(_components(positions, settings.planar)) * len(positions))):
         return _solve_terminal_velocities(positions, cell, fixed, settings, flow, gravity,
                                           fixed_velocity, far_inverse)
@@ -490,7 +511,7 @@ class TerminalVelocitySolver:
     * **Factorization.**  ``"direct"``: a double-precision Cholesky factorization of
       ``R_MM`` at every call.  ``"mixed"``: a single-precision factorization at every
       call (~1.6x cheaper), refined by conjugate gradients in double precision, started
-      from the last solution, to the relative residual ``cg_tol`` (mixed-precision
+      from the last solution, to the relative residual ``solve_rtol`` (mixed-precision
       iterative refinement; Higham 2002, ch. 12).  ``"cg"``: the factor is kept over
       several calls as a preconditioner
       (:func:`~ase_fluidbed.hydro.iterative.preconditioned_cg`); a solve that needs more
@@ -498,12 +519,12 @@ class TerminalVelocitySolver:
       In both iterative modes a solve that does not converge in ``cg_maxiter``
       iterations is redone directly in double precision.
       ``"matrix_free"``: no dense matrix at all — spectral Ewald products of ``M^inf`` and
-      a sparse ``R_lub`` in GMRES to the relative residual ``cg_tol``, warm-started from
+      a sparse ``R_lub`` in GMRES to the relative residual ``solve_rtol``, warm-started from
       the last solution (:mod:`~ase_fluidbed.hydro.matrix_free`; for large beds, where
       the dense path's ``O(N^2)`` memory and ``O(N^3)`` time do not fit).  No far-field
       matrix exists, so ``refresh`` and the far-field knobs of the settings other than
-      ``tol`` are refused; planar scenes are solved in ``(x, z)`` with 2D transforms,
-      GMRES stops at ``min(cg_tol, 1e-7)`` (its residual, in velocities, leaves an error
+      ``ewald_tol`` are refused; planar scenes are solved in ``(x, z)`` with 2D transforms,
+      GMRES stops at ``min(solve_rtol, 1e-7)`` (its residual, in velocities, leaves an error
       ~50x larger), the lubrication pairs come from the Verlet list, ``cg_maxiter`` does not apply
       (GMRES restarts every 60 iterations, at most 20 times) and a GMRES that does not
       converge raises ``RuntimeError`` (there is no dense fallback at the sizes this mode
@@ -516,9 +537,10 @@ class TerminalVelocitySolver:
     refresh : float
         Largest displacement [a] of any sphere before ``M^inf`` is rebuilt.
     linear_solver : "direct" | "mixed" | "cg" | "matrix_free"
-    cg_tol : float
-        Relative residual ``||b - R_MM x|| / ||b||`` at which the iterations stop (for
-        ``"matrix_free"``: of its GMRES).
+    solve_rtol : float
+        Relative residual ``||b - R_MM x|| / ||b||`` (dimensionless) at which the
+        iterations stop (for ``"matrix_free"``: of its GMRES).  ``cg_tol``: accepted
+        alias of ``solve_rtol``.
     cg_refactor : int
         ``"cg"``: iterations above which the preconditioner is refactorized.
     cg_maxiter : int
@@ -526,7 +548,7 @@ class TerminalVelocitySolver:
     cg_preconditioner : "single" | "double"
         ``"cg"``: precision of the preconditioner's factor.  Single (the default) halves
         the memory traffic of the two triangular solves per iteration and speeds up the
-        factorization ~1.6x; the answer is set by ``cg_tol`` either way.  A factor that
+        factorization ~1.6x; the answer is set by ``solve_rtol`` either way.  A factor that
         fails in single precision (``cond(R_MM) >~ 1e7``) is redone in double.
     pair_skin : float
         Skin [a] of the Verlet list of the lubrication pairs
@@ -543,9 +565,12 @@ class TerminalVelocitySolver:
     ----------
     builds, solves, factorizations, cg_iterations : int
         Far-field builds, solves, Cholesky factorizations of ``R_MM`` and CG iterations so far.
+    solve_rtol : float
+        As given (``cg_tol``: its read-only alias).
     """
 
-    def __init__(self, settings, refresh=0.0, *, linear_solver="direct", cg_tol=1e-8,
+    @accepts_aliases({"cg_tol": "solve_rtol"}, "TerminalVelocitySolver")
+    def __init__(self, settings, refresh=0.0, *, linear_solver="direct", solve_rtol=1e-8,
                  cg_refactor=12, cg_maxiter=60, cg_preconditioner="single", pair_skin=0.5,
                  matrix_free_above=None):
         if matrix_free_above is not None and not int(matrix_free_above) >= 1:
@@ -556,8 +581,8 @@ class TerminalVelocitySolver:
             raise ValueError(f"far-field refresh distance must be >= 0 [a], got {refresh!r}")
         if linear_solver not in LINEAR_SOLVERS:
             raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
-        if not (np.isfinite(cg_tol) and 0 < cg_tol < 1):
-            raise ValueError(f"cg_tol must be in (0, 1), got {cg_tol!r}")
+        if not (np.isfinite(solve_rtol) and 0 < solve_rtol < 1):
+            raise ValueError(f"solve_rtol (alias cg_tol) must be in (0, 1), got {solve_rtol!r}")
         if not (int(cg_maxiter) >= 1 and 0 <= int(cg_refactor) <= int(cg_maxiter)):
             raise ValueError(f"need 0 <= cg_refactor <= cg_maxiter and cg_maxiter >= 1, got "
                              f"{cg_refactor!r}, {cg_maxiter!r}")
@@ -577,7 +602,7 @@ class TerminalVelocitySolver:
         self.settings = settings
         self.refresh = float(refresh)
         self.linear_solver = linear_solver
-        self.cg_tol = float(cg_tol)
+        self.solve_rtol = float(solve_rtol)
         self.cg_refactor = int(cg_refactor)
         self.cg_maxiter = int(cg_maxiter)
         self.cg_preconditioner = cg_preconditioner
@@ -587,6 +612,11 @@ class TerminalVelocitySolver:
         self.factorizations = 0
         self.cg_iterations = 0
         self.reset()
+
+    @property
+    def cg_tol(self):
+        """Accepted alias of ``solve_rtol`` (read-only)."""
+        return self.solve_rtol
 
     def reset(self):
         """Forget the cached far field and factorization."""
@@ -648,9 +678,9 @@ class TerminalVelocitySolver:
             cell = check_cell(cell)
             if self.settings.lubrication:
                 # checked on the lubrication pairs (they cover contact): one pair search
-                overlap_tol = self.settings.overlap_tol
+                overlap_tol = self.settings.max_input_overlap
             else:
-                check_overlaps(positions, cell, self.settings.overlap_tol)
+                check_overlaps(positions, cell, self.settings.max_input_overlap)
         comps = _components(positions, self.settings.planar)
         key = (None if cell is None else tuple(cell), comps, positions.shape[0])
         if self._pending:
@@ -690,7 +720,7 @@ class TerminalVelocitySolver:
         else:
             self._x0 = self._last_x
             x, its, ok = preconditioned_cg(system.r_mm, system.rhs, self._factor,
-                                           x0=self._last_x, rtol=self.cg_tol,
+                                           x0=self._last_x, rtol=self.solve_rtol,
                                            maxiter=self.cg_maxiter)
             self.cg_iterations += its
             if not ok:
@@ -730,9 +760,9 @@ class TerminalVelocitySolver:
         if self._operator_key != key:  # another cell or problem: a new solver, no warm start
             self._operator_key = key
             self._operator = MatrixFreeSolver(
-                cell, components=comps, tol=st.tol, n=n, lubrication=st.lubrication,
+                cell, components=comps, ewald_tol=st.ewald_tol, n=n, lubrication=st.lubrication,
                 lub_cutoff=st.lub_cutoff, min_gap=st.min_gap,
-                gmres_tol=min(self.cg_tol, MATRIX_FREE_GMRES_TOL),
+                solve_rtol=min(self.solve_rtol, MATRIX_FREE_GMRES_TOL),
                 pair_skin=self.lubrication_pairs.skin)
             self._operator.lub_pairs = self.lubrication_pairs  # its state is checkpointed
             self._last_x = None
@@ -748,7 +778,7 @@ class TerminalVelocitySolver:
         self._x0 = self._last_x
         v, info = self._operator.solve(positions, fixed, flow=flow, gravity=gravity,
                                        fixed_velocity=fixed_velocity,
-                                       overlap_tol=st.overlap_tol if check else None,
+                                       max_input_overlap=st.max_input_overlap if check else None,
                                        x0=self._last_x)
         self._last_x = info["solution"]
         self.solves += 1
@@ -767,11 +797,12 @@ class TerminalVelocitySolver:
         return self._factor
 
 
-def terminal_velocities(positions, cell, fixed, *, flow=0.0, tol=1e-10, lubrication=True,
+@accepts_aliases(_TOL_ALIAS, "terminal_velocities")
+def terminal_velocities(positions, cell, fixed, *, flow=0.0, ewald_tol=1e-10, lubrication=True,
                         **knobs):
     """Terminal velocities ``V`` of eq. (2): ``V_M = u + R_MM^-1 (R_MF u + F_g)`` (eq. A8).
 
-    Tight defaults (Ewald ``tol=1e-10``), independent of the calculator's presets.
+    Tight defaults (``ewald_tol=1e-10``), independent of the calculator's presets.
 
     Parameters
     ----------
@@ -783,12 +814,13 @@ def terminal_velocities(positions, cell, fixed, *, flow=0.0, tol=1e-10, lubricat
         Fixed-sphere mask (the distributor).
     flow : float
         Fluid flow ``u^inf`` along +z [U0].
-    tol : float
-        Ewald accuracy.
+    ewald_tol : float
+        Ewald accuracy [1/(6 pi mu a)].  ``tol``: accepted alias of ``ewald_tol``.
     lubrication : bool
         Include the lubrication correction.
     **knobs
-        Further :class:`HydroSettings` fields or ``gravity`` / ``fixed_velocity``.
+        Further :class:`HydroSettings` fields (their old names are accepted aliases) or
+        ``gravity`` / ``fixed_velocity``.
 
     Returns
     -------
@@ -796,6 +828,6 @@ def terminal_velocities(positions, cell, fixed, *, flow=0.0, tol=1e-10, lubricat
         ``V`` [U0]; zero rows for fixed spheres.
     """
     extra = {k: knobs.pop(k) for k in ("gravity", "fixed_velocity") if k in knobs}
-    settings = HydroSettings(tol=tol, lubrication=lubrication, **knobs)
+    settings = HydroSettings(ewald_tol=ewald_tol, lubrication=lubrication, **knobs)
     return solve_terminal_velocities(positions, cell, fixed, settings, flow=flow,
                                      **extra).terminal_velocities
