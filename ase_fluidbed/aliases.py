@@ -18,15 +18,14 @@ old name           new name                what it bounds
 =================  ======================  ===========================================
 
 The old names are accepted wherever the new ones are (keyword arguments, presets,
-``dataclasses.replace`` of :class:`~ase_fluidbed.hydro.HydroSettings`, stored records
-of runs and sweeps), silently: giving both raises ``TypeError``.  Everything the
+stored records of runs and sweeps), silently: giving both raises ``TypeError``.
+``dataclasses.replace`` of :class:`~ase_fluidbed.hydro.HydroSettings` takes the new
+field names only.  Everything the
 package writes holds the new names.  This module imports nothing from the package.
 """
 from __future__ import annotations
 
-import dataclasses
 import functools
-import sys
 from collections.abc import Mapping
 
 #: Knobs of the hydrodynamic settings, the calculator, presets, runs and sweeps.
@@ -67,7 +66,8 @@ def rename_aliases(kwargs, aliases, owner):
         if old in out:
             if new in out:
                 raise TypeError(f"{owner} got both {new!r} and {old!r} (an accepted alias "
-                                f"of {new!r}); give one of them")
+                                f"of {new!r}); give one of them (dataclasses.replace "
+                                f"takes only {new!r})")
             out[new] = out.pop(old)
     return out
 
@@ -126,25 +126,14 @@ def accepts_aliases(aliases, owner=None):
     return decorate
 
 
-def _replaced_instance(cls):
-    """The instance a ``dataclasses.replace`` running two frames up copies, or None."""
-    codes = tuple(getattr(dataclasses, n).__code__ for n in ("replace", "_replace")
-                  if hasattr(dataclasses, n))
-    frame = sys._getframe(2)
-    if frame.f_code in codes:
-        local = frame.f_locals
-        obj = local.get("obj", local.get("self"))  # replace(obj, ...) / _replace(self, ...)
-        if isinstance(obj, cls):
-            return obj
-    return None
-
-
 def dataclass_aliases(aliases):
     """Class decorator for a dataclass: old field names accepted by its constructor.
 
-    The constructor (and with it ``dataclasses.replace``, which passes every field and
-    the old name given to it) takes the old keyword names of ``aliases``; read-only
-    properties keep the old attribute names readable.  Apply it above ``@dataclass``.
+    The constructor takes the old keyword names of ``aliases``; read-only properties keep
+    the old attribute names readable.  ``dataclasses.replace`` takes the field names
+    only: it passes every field, so an old name given to it arrives together with the
+    new one and is refused with a ``TypeError`` that names the field.  Apply it above
+    ``@dataclass``.
     """
     def decorate(cls):
         init = cls.__init__
@@ -152,16 +141,7 @@ def dataclass_aliases(aliases):
 
         @functools.wraps(init)
         def __init__(self, *args, **kwargs):
-            given = [old for old in aliases if old in kwargs]
-            if given:
-                src = _replaced_instance(cls)
-                if src is not None:
-                    # replace() filled in the new name from the instance: the old name
-                    # is the change asked for (the new one too if it was changed)
-                    for old in given:
-                        new = aliases[old]
-                        if new in kwargs and kwargs[new] is getattr(src, new):
-                            del kwargs[new]
+            if kwargs:
                 kwargs = rename_aliases(kwargs, aliases, owner)
             init(self, *args, **kwargs)
 

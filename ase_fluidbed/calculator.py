@@ -10,7 +10,8 @@ from ase.calculators.calculator import Calculator, all_changes
 
 from .aliases import KNOB_ALIASES, rename_aliases
 from .hydro.dense_limits import MATRIX_FREE_CROSSOVER
-from .hydro.resistance import HydroSettings, TerminalVelocitySolver
+from .hydro.resistance import TerminalVelocitySolver
+from .hydro.settings import HydroSettings
 from .presets import CALCULATOR_KNOBS, DEFAULT_PRESET, PRESETS, resolve_preset
 from .spheres import fixed_mask, periodic_lengths
 

@@ -46,7 +46,7 @@ def test_accepts_aliases_decorator():
     assert f.__name__ == "f" and f.aliases == {"tol": "ewald_tol"}
 
 
-def test_dataclass_aliases_construction_replace_and_read_only_attribute():
+def test_dataclass_aliases_construction_and_read_only_attribute():
     @dataclass_aliases({"old": "new"})
     @dataclasses.dataclass(frozen=True)
     class C:
@@ -55,7 +55,10 @@ def test_dataclass_aliases_construction_replace_and_read_only_attribute():
 
     assert C(old=2.0) == C(new=2.0) and C(old=2.0).old == 2.0
     c = C(new=3.0, other=5)
-    assert dataclasses.replace(c, old=4.0) == C(new=4.0, other=5)
+    # replace passes every field: an old name arrives with the new one, and is refused
+    # by name rather than silently dropped
+    with pytest.raises(TypeError, match="replace takes only 'new'"):
+        dataclasses.replace(c, old=4.0)
     assert dataclasses.replace(c, new=4.0) == C(new=4.0, other=5)
     assert dataclasses.replace(c, other=6) == C(new=3.0, other=6)
     with pytest.raises(TypeError, match="got both"):

@@ -207,9 +207,11 @@ def test_hydro_settings_take_the_old_names_as_aliases():
     assert "ewald_tol" in names and "max_input_overlap" in names
     assert "tol" not in names and "overlap_tol" not in names
     base = HydroSettings(ewald_tol=1e-8, lub_cutoff=3.0, far_field="ewald")
-    r = dataclasses.replace(base, tol=1e-6)
+    r = dataclasses.replace(base, ewald_tol=1e-6)
     assert r.ewald_tol == 1e-6 and r.lub_cutoff == 3.0 and r.far_field == "ewald"
-    assert dataclasses.replace(base, overlap_tol=0.01).max_input_overlap == 0.01
+    assert dataclasses.replace(base, max_input_overlap=0.01).max_input_overlap == 0.01
+    with pytest.raises(TypeError, match="replace takes only 'ewald_tol'"):
+        dataclasses.replace(base, tol=1e-6)
     assert dataclasses.replace(base, ewald_tol=1e-5).ewald_tol == 1e-5
     assert dataclasses.replace(base, lub_cutoff=5.0).ewald_tol == 1e-8
     with pytest.raises(TypeError, match="'ewald_tol' and 'tol'"):

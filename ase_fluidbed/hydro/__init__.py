@@ -16,9 +16,9 @@ from .ewald import EwaldParameters, ewald_parameters, free_space_mobility, perio
 from .lubrication import lubrication_matrix, lubrication_sparse
 from .fast_ewald import FastEwaldMobility
 from .matrix_free import MatrixFreeSolver, matrix_free_terminal_velocities
-from .resistance import (HydroSettings, HydroSolution, is_planar, mobility_matrix,
-                         resistance_matrix, solve_terminal_velocities, terminal_velocities,
-                         TerminalVelocitySolver)
+from .resistance import (HydroSolution, mobility_matrix, resistance_matrix,
+                         solve_terminal_velocities, terminal_velocities, TerminalVelocitySolver)
+from .settings import HydroSettings, is_planar
 from .two_body import two_body_resistance, two_body_rigid_sums
 
 __all__ = [
