@@ -7,6 +7,7 @@ a dense settled bed over many steps.  Non-trivial numbers (St = 0.731, speeds 1.
 -0.4, ...) keep a missing factor from hiding behind 1.
 """
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -316,6 +317,92 @@ def test_resting_sphere_in_a_pocket_does_not_stall():
         np.testing.assert_allclose(x, X, atol=1e-9)
         # held: no velocity into the supports left (chattering limit), nothing else
         np.testing.assert_allclose(u[2], 0.0, atol=1e-8)
+
+
+MIRROR_Z = np.array([1.0, 1.0, -1.0])
+
+
+def _column(n, side):
+    """A fixed sphere with ``n`` mobile ones stacked in contact on ``side`` (+1 above,
+    -1 below), driven against it along z (0.7) and a little sideways (not a 1D problem)."""
+    X = np.array([[0.0, 0.0, 2.0 * side * k] for k in range(n + 1)])
+    fixed = np.zeros(n + 1, bool)
+    fixed[0] = True
+    V = np.zeros_like(X)
+    V[1:, 2] = -0.7 * side
+    V[1:, 0] = 0.01 * np.arange(1, n + 1)
+    return X, V, fixed
+
+
+def test_column_hanging_from_a_fixed_sphere_resolves_as_its_mirror_image():
+    """Spheres pressed *up* against a fixed one (carried by the flow through the top of a
+    periodic cell to the underside of the distributor) are the mirror image of a pile
+    resting on it: the constraint weights are ordered away from the support on either
+    side, so the same events, positions and held velocities come out mirrored (the
+    weights along gravity alone ordered the hanging column upside down: thousands of
+    events, the drive unresolved, |U_z| = 0.7 left)."""
+    runs = {}
+    for side in (1, -1):
+        X, V, fixed = _column(6, side)
+        x, u, events = X, np.zeros_like(X), 0
+        for _ in range(20):
+            res = step(x, u, V, fixed=fixed, dt=0.1, stokes=0.05, load_direction=(0, 0, -1.0))
+            assert not res.capped and not res.projected and res.max_overlap <= TOL
+            x, u, events = res.positions, res.velocities, events + res.n_events
+        runs[side] = x, u, events
+    (xr, ur, er), (xh, uh, eh) = runs[1], runs[-1]
+    assert eh == er
+    np.testing.assert_allclose(xh * MIRROR_Z, xr, atol=1e-12)
+    np.testing.assert_allclose(uh * MIRROR_Z, ur, atol=1e-12)
+    # held against the support: the column neither sinks into it nor leaves it
+    gaps = np.linalg.norm(np.diff(xh, axis=0), axis=1) - 2.0
+    assert gaps.min() >= -TOL and gaps.max() < 1e-5
+    assert np.all(np.diff(xh[:, 2]) < -1.9)
+    assert np.abs(uh[1:, 2]).max() < 1e-3
+
+
+def test_dense_bed_mirrored_onto_the_underside_of_its_support():
+    """The stored dense bed (St = 0.1, 266 spheres on the distributor) mirrored in z, with
+    the load still along gravity: the bed now hangs from the distributor and each step
+    must be the mirror image of the resting bed's (it capped at 18k events before)."""
+    z = np.load(Path(__file__).resolve().parents[1]
+                / "benchmarks/results/collision_inputs_dense_St0.1_t810.npz")
+    f = np.asarray(z["f"], bool)
+    for k in range(2):
+        X, U, V = z["X"][k], z["U"][k], z["V"][k]
+        kw = dict(fixed=f, cell=z["L"], dt=float(z["dt"]), stokes=float(z["st"]),
+                  load_direction=(0, 0, -1.0))
+        a = step(X, U, V, **kw)
+        b = step(X * MIRROR_Z, U * MIRROR_Z, V * MIRROR_Z, **kw)
+        assert not b.capped and not b.projected and b.n_events == a.n_events
+        np.testing.assert_allclose(b.positions * MIRROR_Z, a.positions, atol=1e-9)
+        np.testing.assert_allclose(b.velocities * MIRROR_Z, a.velocities, atol=1e-8)
+
+
+def test_spheres_wrapped_through_the_top_press_up_against_the_distributor():
+    """The stored step of the sweep point u = 0.6, St = 0.1 at t = 1099 a/U0: 34 spheres
+    carried up through the top of the z-periodic cell touch the distributor from below.
+    The step resolves in a few events (it hit the 18k-event cap, minutes per step), and
+    no sphere is left approaching a fixed one it touches."""
+    z = np.load(Path(__file__).resolve().parents[1] / "benchmarks/results/"
+                "collision_inputs_under_distributor_u0.6_St0.1.npz")
+    f = np.asarray(z["fixed"], bool)
+    res = step(z["X"], z["U"], z["V"], fixed=f, cell=z["cell"], dt=float(z["dt"]),
+               stokes=float(z["stokes"]), overlap_tol=float(z["overlap_tol"]),
+               load_direction=z["load"])
+    assert not res.capped and not res.projected and res.n_events < 200
+    assert res.max_overlap <= float(z["overlap_tol"])
+    L = z["cell"]
+    touching_fixed = 0
+    for i in np.flatnonzero(f):  # every sphere shares y = 0: the minimum image is the one
+        d = res.positions[~f] - res.positions[i]
+        d -= L * np.rint(d / L)
+        r = np.linalg.norm(d, axis=1)
+        near = r < 2.0 + 1e-6
+        touching_fixed += near.sum()
+        approach = np.einsum("kc,kc->k", res.velocities[~f][near], d[near] / r[near, None])
+        assert np.all(approach > -1e-6)
+    assert touching_fixed > 0, "the case must keep spheres in contact with the distributor"
 
 
 def test_event_cap_falls_back_to_the_overlap_projection():

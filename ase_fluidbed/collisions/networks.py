@@ -130,10 +130,20 @@ def _argsort(h):
 
 
 @njit(cache=True, inline="always")
-def _height_of(step, x, y, z):
-    """Height along the load of a point [a]."""
+def _height_of(step, net, x, y, z):
+    """Height of a point along the load [a], counted away from the support of the
+    solve's network (``net.orient``)."""
     g = step.load
-    return -(g[0] * x + g[1] * y + g[2] * z)
+    h = -(g[0] * x + g[1] * y + g[2] * z)
+    return h if net.orient[0] > 0.0 else -h
+
+
+@njit(cache=True, inline="always")
+def _support_above(step, sg, normal):
+    """Whether a fixed sphere at separation ``sg * normal`` from a mobile one lies above
+    it along the load (the mobile sphere hangs from it)."""
+    g = step.load
+    return -(g[0] * normal[0] + g[1] * normal[1] + g[2] * normal[2]) * sg > 0.0
 
 
 @njit(cache=True, inline="always")
@@ -161,7 +171,7 @@ def _ensure_label(net, cache, step, pi, x, o, p):
     net.stamp[o] = rid
     net.supported[o] = net.supported[x]
     if not step.flat:
-        net.height[o] = _height_of(step, net.rel[o, 0], net.rel[o, 1], net.rel[o, 2])
+        net.height[o] = _height_of(step, net, net.rel[o, 0], net.rel[o, 1], net.rel[o, 2])
     else:
         net.height[o] = o
     net.weight[o] = _seed_weight(step, net.supported[o], net.height[o], net.ref_height[0])
@@ -181,6 +191,14 @@ def _label(sph, pairs, cache, net, step, s, T, seeds, nseed):
     in a few, in one consistent metric, and a jammed pile ends stopped either way (the
     fixed spheres absorb the momentum).  Unsupported networks keep equal weights, so
     their contact impulses are equal and opposite and conserve momentum exactly.
+
+    Depth is counted away from the support (``net.orient``): a network whose fixed
+    contacts lie mostly above it along the load — spheres carried by the flow through
+    the top of a z-periodic cell up against the underside of the distributor — is
+    ordered the other way up.  Ordered along the load alone, the spheres next to the
+    support were the lightest and Gauss-Seidel moved the support's reaction through the
+    pile a factor ~100 per diameter at a time: events at one instant until the step's
+    event cap (``benchmarks/results/collision_inputs_under_distributor_u0.6_St0.1.npz``).
     """
     rid = cache.solve[0]
     pi = pairs.i
@@ -198,6 +216,7 @@ def _label(sph, pairs, cache, net, step, s, T, seeds, nseed):
         for c in range(3):
             rel[k0, c] = 0.0
         sup = False
+        hang = 0
         h = 0
         while h < nm:
             x = memb[h]
@@ -211,6 +230,8 @@ def _label(sph, pairs, cache, net, step, s, T, seeds, nseed):
                 o = pj[p] if pi[p] == x else pi[p]
                 if sph[o].im == 0.0:
                     sup = True
+                    sg = (cache.gap[p] + C) if pi[p] == x else -(cache.gap[p] + C)
+                    hang += 1 if _support_above(step, sg, cache.normal[p]) else -1
                     continue
                 if net.stamp[o] == rid:
                     continue
@@ -222,13 +243,15 @@ def _label(sph, pairs, cache, net, step, s, T, seeds, nseed):
                 rel[o, 2] = rel[x, 2] + sg * cache.normal[p, 2]
                 memb[nm] = o
                 nm += 1
+        # heights grow away from the support, whichever side of the network it is on
+        net.orient[0] = -1.0 if sup and hang > 0 else 1.0
         htop = -_INF
         for m in range(nm):
             k = memb[m]
             if step.flat:
                 net.height[k] = k
             else:
-                net.height[k] = _height_of(step, rel[k, 0], rel[k, 1], rel[k, 2])
+                net.height[k] = _height_of(step, net, rel[k, 0], rel[k, 1], rel[k, 2])
             htop = max(htop, net.height[k])
             net.supported[k] = sup
         for m in range(nm):
@@ -237,6 +260,7 @@ def _label(sph, pairs, cache, net, step, s, T, seeds, nseed):
                 net.weight[k] = math.exp(-min(step.kappa * (htop - net.height[k]), 600.0))
             else:
                 net.weight[k] = 1.0
+    net.orient[0] = 1.0
 
 
 @njit(cache=True)
@@ -244,16 +268,18 @@ def _find_support(sph, pairs, cache, net, step, s, T, seeds, nseed):
     """Best-first search from the seeds over touching pairs, lowest sphere first along
     the load, for a fixed sphere: stops at the first one it meets — a handful of spheres
     down a pile — and explores a whole network only to prove it free.  The search keys
-    live in ``net.height`` meanwhile."""
+    live in ``net.height`` meanwhile.  Sets ``net.orient`` to -1 when that fixed sphere
+    lies above the sphere touching it (the network hangs from its support), else +1."""
     rid = cache.solve[0]
     n = np.int64(0)
     sup = False
+    net.orient[0] = 1.0
     for r in range(nseed):
         k = seeds[r]
         if sph[k].im > 0.0 and net.visited[k] != rid:
             net.visited[k] = rid
             x0 = sph[k].x0
-            net.height[k] = _height_of(step, x0[0], x0[1], x0[2])
+            net.height[k] = _height_of(step, net, x0[0], x0[1], x0[2])
             n = _heap_push(net, n, k)
     while n > 0 and not sup:
         x, n = _heap_pop(net, n)
@@ -265,12 +291,15 @@ def _find_support(sph, pairs, cache, net, step, s, T, seeds, nseed):
             o = pairs.j[p] if pairs.i[p] == x else pairs.i[p]
             if sph[o].im == 0.0:
                 sup = True
+                sg = (gap + step.contact) if pairs.i[p] == x else -(gap + step.contact)
+                if _support_above(step, sg, cache.normal[p]):
+                    net.orient[0] = -1.0  # the network hangs from it: heights reversed
                 break
             if net.visited[o] != rid:
                 net.visited[o] = rid
                 _anchor(sph, o, s, step.stokes)
                 x0 = sph[o].x0
-                net.height[o] = _height_of(step, x0[0], x0[1], x0[2])
+                net.height[o] = _height_of(step, net, x0[0], x0[1], x0[2])
                 n = _heap_push(net, n, o)
     for r in range(n):
         net.queued[net.heap[r]] = False
@@ -295,7 +324,7 @@ def _label_local(sph, pairs, cache, net, step, s, T, seeds, nseed):
         net.rel[k0, c] = sph[k0].x0[c]
     net.stamp[k0] = rid
     net.supported[k0] = sup
-    net.height[k0] = _height_of(step, net.rel[k0, 0], net.rel[k0, 1], net.rel[k0, 2])
+    net.height[k0] = _height_of(step, net, net.rel[k0, 0], net.rel[k0, 1], net.rel[k0, 2])
     if step.flat:
         net.height[k0] = k0
     net.ref_height[0] = net.height[k0] + 2.0 * step.contact  # weights at most ~1 near the seeds
@@ -318,7 +347,7 @@ def _label_local(sph, pairs, cache, net, step, s, T, seeds, nseed):
                 net.rel[k, c] = x0[c]
             net.stamp[k] = rid
             net.supported[k] = sup
-            net.height[k] = k if step.flat else _height_of(step, x0[0], x0[1], x0[2])
+            net.height[k] = k if step.flat else _height_of(step, net, x0[0], x0[1], x0[2])
             net.weight[k] = _seed_weight(step, sup, net.height[k], net.ref_height[0])
 
 

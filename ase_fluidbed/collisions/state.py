@@ -191,6 +191,10 @@ class Network(structref.StructRefProxy):
         Solve whose support search reached the sphere.
     ref_height : ndarray, shape (1,)
         Reference height of the weights of the last local solve [a].
+    orient : ndarray, shape (1,)
+        Sign of the heights of the current solve: ``+1`` along the load, ``-1`` for a
+        network hanging from its support (spheres carried up against the distributor
+        through the top of a periodic cell): heights always grow away from the support.
     """
 
 
@@ -269,7 +273,7 @@ structref.define_proxy(PairCache, _PairCacheType,
 structref.define_proxy(Network, _NetworkType,
                        ["queue", "queued", "u_changed", "changed", "changed_list", "n_changed",
                         "heap", "weight", "height", "stamp", "rel", "supported", "members",
-                        "visited", "ref_height"])
+                        "visited", "ref_height", "orient"])
 structref.define_proxy(Tally, _TallyType,
                        ["collisions", "constraints", "held", "log_time", "log_ij", "n_log"])
 
@@ -294,7 +298,8 @@ def _new_network(N):
                    np.zeros(N, np.bool_), np.empty(N, np.int64), np.zeros(1, np.int64),
                    np.empty(max(N, 1), np.int64), np.zeros(N), np.zeros(N),
                    np.zeros(N, np.int64), np.zeros((N, 3)), np.zeros(N, np.bool_),
-                   np.empty(max(N, 1), np.int64), np.zeros(N, np.int64), np.zeros(1))
+                   np.empty(max(N, 1), np.int64), np.zeros(N, np.int64), np.zeros(1),
+                   np.ones(1))
 
 
 @njit(cache=True)
