@@ -203,3 +203,27 @@ def test_hydro_pairs_and_collisions_use_the_same_search(cell):
     d = pos[pairs[:, 1]] - pos[pairs[:, 0]] + shifts
     b = {(int(i), int(j), tuple(np.round(x, 9))) for (i, j), x in zip(pairs, d)}
     assert a == b
+
+
+@settings(max_examples=60, derandomize=True, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3, allow_nan=False), min_size=3, max_size=3),
+       st.lists(st.floats(-50, 50, allow_nan=False), min_size=3, max_size=3))
+def test_wrap_images_inverts_to_the_unwrapped_position(x, lo):
+    """``x = wrapped + images * side`` with ``wrapped`` in ``[lo, lo + side)``
+    (LAMMPS' image flags); ``wrap`` is the ``lo = 0`` case."""
+    side = np.array([34.0, 2.0, 100.0])
+    x = np.array(x)
+    w, n = P.wrap_images(x, side, np.array(lo))
+    assert n.dtype == np.int64
+    np.testing.assert_allclose(w + n * side, x, atol=1e-9 * (1 + np.abs(x).max()))
+    assert np.all(w >= np.array(lo) - 1e-9) and np.all(w < np.array(lo) + side + 1e-9)
+    np.testing.assert_array_equal(P.wrap(x, side), P.wrap_images(x, side)[0])
+    # the brute-force image: shift by whole periods until inside
+    for c in range(3):
+        k, y = 0, x[c]
+        while y - k * side[c] >= lo[c] + side[c]:
+            k += 1
+        while y - k * side[c] < lo[c]:
+            k -= 1
+        assert abs(n[c] - k) <= 1 and (n[c] == k or abs(w[c] - lo[c]) < 1e-9
+                                       or abs(w[c] - lo[c] - side[c]) < 1e-9)

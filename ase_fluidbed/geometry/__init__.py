@@ -7,8 +7,8 @@ layer uses (:mod:`ase_fluidbed.hydro.pairs`, :mod:`ase_fluidbed.collisions`,
 """
 from .periodic import (CELL_LIST_MIN_SPHERES, PLANAR_RTOL, cell_list_bins, free_space,
                        is_planar, minimum_image, minimum_image_scaled, nearest_image,
-                       neighbour_pairs, periodic_space, wrap)
+                       neighbour_pairs, periodic_space, wrap, wrap_images)
 
 __all__ = ["periodic_space", "free_space", "minimum_image", "minimum_image_scaled",
-           "nearest_image", "wrap", "cell_list_bins", "neighbour_pairs", "is_planar",
+           "nearest_image", "wrap", "wrap_images", "cell_list_bins", "neighbour_pairs", "is_planar",
            "PLANAR_RTOL", "CELL_LIST_MIN_SPHERES"]

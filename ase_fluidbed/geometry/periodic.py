@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["periodic_space", "free_space", "minimum_image", "minimum_image_scaled", "wrap", "nearest_image",
+__all__ = ["periodic_space", "free_space", "minimum_image", "minimum_image_scaled", "wrap", "wrap_images", "nearest_image",
            "image_range",           "bin_of", "cell_list_bins", "neighbour_pairs", "pairs_all", "pairs_cell_list",
            "neighbour_pairs_kernel", "is_planar", "PLANAR_RTOL", "CELL_LIST_MIN_SPHERES"]
 
@@ -176,9 +176,32 @@ def wrap(x, side):
         Coordinates in ``[0, side)`` (``side`` itself only by round-off of a tiny
         negative ``x``), same shape as ``x``.
     """
+    return wrap_images(x, side)[0]
+
+
+def wrap_images(x, side, origin=0.0):
+    """Coordinates wrapped into ``[origin, origin + side)`` and their image flags.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 3) (or anything broadcasting against ``side``)
+        Coordinates [length], unwrapped allowed.
+    side : array_like, shape (3,) or scalar
+        Periods [length].
+    origin : array_like, shape (3,) or scalar, optional
+        Lower corner of the cell [length] (LAMMPS' ``lo``).
+
+    Returns
+    -------
+    wrapped : ndarray
+        Same shape as ``x``, in ``[origin, origin + side)`` up to round-off.
+    images : ndarray of int64
+        Same shape, with ``x == wrapped + images * side`` (LAMMPS' image flags).
+    """
     side = np.asarray(side, float)
     x = np.asarray(x, float)
-    return x - side * np.floor(x / side)
+    images = np.floor((x - origin) / side)
+    return x - side * images, images.astype(np.int64)
 
 
 def periodic_space(side):

@@ -32,6 +32,7 @@ import warnings
 import numpy as np
 
 from ._frames import as_frames, build_atoms, frame_arrays, frame_time_step
+from ..geometry.periodic import wrap_images
 
 MOBILE_TYPE = 1
 FIXED_TYPE = 2
@@ -79,9 +80,7 @@ def wrap_positions(positions, lo, lengths):
     images : ndarray of int, shape (N, 3)
         With ``positions == wrapped + images * lengths``.
     """
-    p = np.asarray(positions, float)
-    images = np.floor((p - lo) / lengths).astype(np.int64)
-    return p - images * lengths, images
+    return wrap_images(positions, lengths, lo)
 
 
 def _free_box(positions, radius):
