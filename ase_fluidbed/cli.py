@@ -504,7 +504,7 @@ def build_parser():
                    help="bed seeds (default: 0; the full grid: 0, 1, 2 on the lines of "
                         "the paper's figures and 0 elsewhere, sweep.full_grid_points)")
     w.add_argument("--total-time", type=float, default=None,
-                   help="run length per point [a/U0] (quick 2000, full 5000)")
+                   help="run length per point [a/U0] (quick 2000, full 4000, sweep.FULL_RUN)")
     w.add_argument("--dt", type=float, default=None,
                    help="time step [a/U0] (default: the preset's)")
     w.add_argument("--sample-interval", type=float, default=None,
