@@ -74,6 +74,10 @@ class EffectiveStokesDynamics(MolecularDynamics):
 
     Attributes
     ----------
+    total_collisions, capped_steps, projected_steps : int
+        Since construction: elastic collisions, steps whose collision kernel hit its event
+        cap, steps whose end-of-step overlap projection moved spheres (a contact it did not
+        resolve; both should stay 0 in a healthy run).
     last_step : dict
         Statistics of the last step: ``collisions``, ``max_overlap``, ``capped``,
         ``projected`` (the collision kernel's end-of-step overlap projection moved
@@ -121,6 +125,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
                               contact_force=np.zeros(3), seconds_hydro=0.0,
                               seconds_collisions=0.0, seconds_total=0.0)
         self.total_collisions = 0
+        self.capped_steps = 0
+        self.projected_steps = 0
         super().__init__(atoms, timestep, trajectory=trajectory, logfile=None,
                          loginterval=loginterval, **kwargs)
         periodic_lengths(atoms)  # validates pbc / cell now rather than mid-run
@@ -216,6 +222,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
         atoms.arrays["terminal_velocity"] = np.array(v)
         self._remember(v, fixed)
         self.total_collisions += int(res.n_collisions)
+        self.capped_steps += bool(res.capped)
+        self.projected_steps += bool(res.projected)
         t3 = time.perf_counter()
         self.last_step = dict(collisions=int(res.n_collisions), max_overlap=float(res.max_overlap),
                               capped=bool(res.capped), projected=bool(res.projected),

@@ -133,8 +133,9 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     from . import __version__
 
     from .report_sections import (claims, claims_section, classify_table,
-                                  epsilon_window_scan, epsilon_window_section,
-                                  numerics_section, phase_section, phases_record)
+                                  collision_health_section, epsilon_window_scan,
+                                  epsilon_window_section, numerics_section, phase_section,
+                                  phases_record)
 
     rd = Path(results_dir)
     t = read_table(rd / "summary.csv") if table is None else table
@@ -183,6 +184,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
             f"{k.removeprefix('settings.run.')} = "
             f"{', '.join(_fmt_setting(v) for v in _unique(t, k)) or 'default'}"
             for k in run_cols) + ".\n")
+    L.extend(collision_health_section(t))
     L += claims_section(verdicts)
     L += phase_section(agg, grid)
     L.append("## Paper vs this run\n")

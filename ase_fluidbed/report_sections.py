@@ -249,6 +249,44 @@ def numerics_section(bench_json):
     return L
 
 
+def collision_health_section(table):
+    """Markdown: runs whose collision step hit its event cap or needed its overlap projection.
+
+    From each run's ``settings.result.capped_steps`` / ``projected_steps``
+    (:func:`~ase_fluidbed.runner.simulate_point`; runs recorded before these counters
+    existed have none).  A capped step finishes on the chords with the overlaps projected
+    away, which is not eq. (1)'s elastic contact: such a run is not the model.
+    """
+    n = len(table.get("flow", []))
+    cap = table.get("settings.result.capped_steps")
+    proj = table.get("settings.result.projected_steps")
+    if cap is None and proj is None:
+        return []
+
+    def ints(col):
+        out = np.full(n, -1)
+        for i, v in enumerate(col if col is not None else []):
+            try:
+                out[i] = int(float(v)) if v is not None and float(v) == float(v) else -1
+            except (TypeError, ValueError):
+                out[i] = -1
+        return out
+
+    c, p = ints(cap), ints(proj)
+    known = (c >= 0) | (p >= 0)
+    bad = [i for i in range(n) if c[i] > 0 or p[i] > 0]
+    text = (f"**Collision step health.** {int(known.sum())} of {n} runs record their capped "
+            f"and projected steps; ")
+    if bad:
+        text += "these had some: " + ", ".join(
+            f"u∞ {float(table['flow'][i]):g} St {float(table['stokes'][i]):g} seed "
+            f"{int(float(table['seed'][i]))} ({max(c[i], 0)} capped, {max(p[i], 0)} projected)"
+            for i in bad) + ".\n"
+    else:
+        text += "none had any.\n"
+    return [text]
+
+
 def diffusion_convergence_section(points_dir, table):
     """Markdown: does ``D_x(T_s)`` still move at the segment length used?
 

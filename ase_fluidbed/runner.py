@@ -145,7 +145,10 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=None, sample_in
     -------
     dict
         ``trajectory``, ``checkpoint``, ``steps``, ``seconds`` (wall time of this call),
-        ``seconds_per_step``, ``time``, ``settings``, ``resumed_from`` (time or None).
+        ``seconds_per_step``, ``time``, ``settings``, ``resumed_from`` (time or None),
+        and of this call's steps ``collisions``, ``capped_steps`` (the collision step hit
+        its event cap) and ``projected_steps`` (its overlap projection acted): the last
+        two should be 0, the report names the runs where they are not.
     """
     from .calculator import StokesianCalculator
     from .dynamics import EffectiveStokesDynamics
@@ -300,6 +303,7 @@ def _run(atoms, dyn, flag, mode, traj_path, ckpt_path, settings, sample_every, c
                   steps_this_call=steps_done, seconds=seconds,
                   seconds_per_step=seconds / steps_done if steps_done else math.nan,
                   time=dyn.get_time(), settings=settings, resumed_from=resumed_from,
-                  collisions=dyn.total_collisions)
+                  collisions=dyn.total_collisions, capped_steps=dyn.capped_steps,
+                  projected_steps=dyn.projected_steps)
     (out / "run.json").write_text(json.dumps(result, indent=2, default=float))
     return result

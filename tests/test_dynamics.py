@@ -236,3 +236,21 @@ def test_max_step_overlap_alias_reaches_the_collision_step(monkeypatch):
                                 max_step_overlap=1e-7)
     with pytest.raises(AttributeError):
         new.overlap_tol = 1e-3
+
+
+def test_capped_and_projected_steps_are_counted():
+    """A healthy resting contact counts no capped or projected step; with no events
+    allowed, a sphere falling onto a fixed one needs both at its impact (and only then)."""
+    def falling(gap):
+        atoms = make_spheres([[0.0, 0, 0], [0.0, 0, 2.0 + gap]], cell=None,
+                             fixed=[True, False], velocities=[[0, 0, 0], [0, 0, -1.0]])
+        atoms.calc = StokesianCalculator(lubrication=False, preset="paper")
+        return atoms
+
+    dyn = EffectiveStokesDynamics(falling(0.05), timestep=0.1, stokes=1.0)
+    dyn.run(5)
+    assert dyn.capped_steps == 0 and dyn.projected_steps == 0
+    assert dyn.total_collisions >= 1
+    dyn = EffectiveStokesDynamics(falling(0.05), timestep=0.1, stokes=1.0, max_events=0)
+    dyn.run(5)
+    assert 1 <= dyn.capped_steps <= 5 and 1 <= dyn.projected_steps <= dyn.capped_steps

@@ -141,3 +141,20 @@ def test_epsilon_window_scan_recovers_a_known_epsilon(tmp_path):
     text = "\n".join(epsilon_window_section(scan, (0.1, 0.01)))
     assert "by the vector estimator at T_s = 400 a/U0, and by D_x at T_s = 25, 400" in text
     assert epsilon_window_scan(tmp_path / "none", agg) is None
+
+
+def test_collision_health_section_names_the_runs_with_capped_steps():
+    from ase_fluidbed.report_sections import collision_health_section
+
+    t = {"flow": np.array([0.3, 0.6, 0.8]), "stokes": np.array([10.0, 5.0, 1.0]),
+         "seed": np.array([0, 0, 1]),
+         "settings.result.capped_steps": np.array([0, 12, np.nan], object),
+         "settings.result.projected_steps": np.array([0, 9, np.nan], object)}
+    (text,) = collision_health_section(t)
+    assert "2 of 3 runs" in text
+    assert "u∞ 0.6 St 5 seed 0 (12 capped, 9 projected)" in text
+    assert "0.3" not in text.split("had some:")[1]
+    t["settings.result.capped_steps"][1] = 0
+    t["settings.result.projected_steps"][1] = 0
+    assert "none had any" in collision_health_section(t)[0]
+    assert collision_health_section({"flow": np.array([0.3])}) == []
