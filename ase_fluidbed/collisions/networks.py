@@ -98,34 +98,30 @@ def _heap_pop(net, n):
     return k, n
 
 
+@njit(cache=True, inline="always")
+def _sift_down(h, idx, root, end):
+    """Restore the max-heap of ``h[idx[:end]]`` below ``root``."""
+    while 2 * root + 1 < end:
+        child = 2 * root + 1
+        if child + 1 < end and h[idx[child]] < h[idx[child + 1]]:
+            child += 1
+        if h[idx[root]] < h[idx[child]]:
+            idx[root], idx[child] = idx[child], idx[root]
+            root = child
+        else:
+            break
+
+
 @njit(cache=True)
 def _argsort(h):
     """Heapsort indices of ``h`` ascending (compiles in a fraction of np.argsort's time)."""
     n = h.shape[0]
     idx = np.arange(n)
     for start in range(n // 2 - 1, -1, -1):
-        root = start
-        while 2 * root + 1 < n:
-            child = 2 * root + 1
-            if child + 1 < n and h[idx[child]] < h[idx[child + 1]]:
-                child += 1
-            if h[idx[root]] < h[idx[child]]:
-                idx[root], idx[child] = idx[child], idx[root]
-                root = child
-            else:
-                break
+        _sift_down(h, idx, start, n)
     for end in range(n - 1, 0, -1):
         idx[0], idx[end] = idx[end], idx[0]
-        root = 0
-        while 2 * root + 1 < end:
-            child = 2 * root + 1
-            if child + 1 < end and h[idx[child]] < h[idx[child + 1]]:
-                child += 1
-            if h[idx[root]] < h[idx[child]]:
-                idx[root], idx[child] = idx[child], idx[root]
-                root = child
-            else:
-                break
+        _sift_down(h, idx, 0, end)
     return idx
 
 
