@@ -18,12 +18,14 @@ does to the observables.
 ``"fast"`` (the default)
     Time step 0.5 a/U0 with ``V`` linear over a step (second order), ``M^inf`` at
     every solve (``ewald_tol`` 1e-5, single-precision inversion), a single-precision factor
-    refined by CG to 1e-6.  ~11x the paper preset's simulated time per second.  Its
-    long-time averages agree with ``"paper"``'s in the statistical test of
-    ``benchmarks/bench_throughput.py`` (Ē, H̄, V_H, C4/C2², D_x at (0.3, 10), (0.3, 1)
-    and (0.15, 10), 4 seeds x 1000 a/U0: chi^2 = 8.6 for 15 differences, largest
-    |z| = 1.3; V_H at (0.3, 1) is not yet resolved to the test's 20 %); dt 0.75
-    fails it (Ē at (0.3, 1) +5.6 %, 3.9 sigma).
+    refined by CG to 1e-6.  ~11x the paper preset's simulated time per second.  In
+    the statistical test of ``benchmarks/bench_throughput.py`` (Ē, H̄, V_H, C4/C2², D_x
+    at (0.3, 10), (0.3, 1) and (0.15, 10) against ``"paper"``) it is *biased at St = 1*:
+    with 9 seeds x 3000 a/U0 at (0.3, 1), Ē is +2.6 % (5.0 sigma) and C4/C2² +6.0 %
+    (2.9 sigma) from the paper preset's; the same knobs at dt 0.35 agree (Ē +0.3 %,
+    0.6 sigma) but cost 5.9 Cholesky(798) per a/U0 against 4.3.  The bias grows with
+    dt (dt 0.75: Ē +4.9 %).  Use ``timestep=0.35`` (or ``"paper"``) where St ~ 1
+    matters to better than a few per cent.
 ``"reference"``
     A tight setting for validation: Ewald tolerance 1e-8, ``M^inf`` every solve,
     time step 0.01 a/U0 with the second-order integrator.
