@@ -81,6 +81,22 @@ def _cond_cell(entry):
     return "; ".join(parts)
 
 
+def _run_settings(t):
+    """``{setting: distinct values}`` over the runs, knob names under today's names
+    (records written before the renaming say ``tol``, ``cg_tol``: :mod:`.aliases`)."""
+    from .aliases import KNOB_ALIASES
+
+    out = {}
+    for col in sorted(k for k in t if k.startswith("settings.run.")):
+        name = col.removeprefix("settings.run.")
+        if name.startswith("knobs."):
+            knob = name.removeprefix("knobs.")
+            name = "knobs." + KNOB_ALIASES.get(knob, knob)
+        vals = out.setdefault(name, [])
+        vals.extend(v for v in _unique(t, col) if v not in vals)
+    return dict(sorted(out.items()))
+
+
 def _unique(t, col):
     v = t.get(col)
     if v is None:
@@ -178,12 +194,11 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
              f"u∞ = {', '.join(f'{v:g}' for v in sorted(_unique(t, 'flow')))}; "
              f"St = {', '.join(f'{v:g}' for v in sorted(_unique(t, 'stokes')))}; "
              f"seeds = {', '.join(f'{int(v)}' for v in sorted(_unique(t, 'seed')))}.\n")
-    run_cols = sorted(k for k in t if k.startswith("settings.run."))
-    if run_cols:
+    run_settings = _run_settings(t)
+    if run_settings:
         L.append("Run settings: " + "; ".join(
-            f"{k.removeprefix('settings.run.')} = "
-            f"{', '.join(_fmt_setting(v) for v in _unique(t, k)) or 'default'}"
-            for k in run_cols) + ".\n")
+            f"{k} = {', '.join(_fmt_setting(v) for v in vals) or 'default'}"
+            for k, vals in run_settings.items()) + ".\n")
     L.extend(collision_health_section(t))
     L += claims_section(verdicts)
     L += phase_section(agg, grid)

@@ -158,3 +158,17 @@ def test_collision_health_section_names_the_runs_with_capped_steps():
     t["settings.result.projected_steps"][1] = 0
     assert "none had any" in collision_health_section(t)[0]
     assert collision_health_section({"flow": np.array([0.3])}) == []
+
+
+def test_run_settings_list_old_and_new_knob_names_once():
+    """Records from before the knob renaming (``tol``, ``cg_tol``) and after
+    (``ewald_tol``, ``solve_rtol``) are one setting in the report, under the new name."""
+    from ase_fluidbed.report import _run_settings
+
+    t = {"settings.run.knobs.tol": np.array([1e-5, None, None], object),
+         "settings.run.knobs.ewald_tol": np.array([None, 1e-5, 1e-6], object),
+         "settings.run.knobs.cg_tol": np.array([1e-6, None, None], object),
+         "settings.run.knobs.solve_rtol": np.array([None, 1e-6, 1e-6], object),
+         "settings.run.dt": np.array([0.5, 0.5, 0.5])}
+    assert _run_settings(t) == {"dt": [0.5], "knobs.ewald_tol": [1e-5, 1e-6],
+                                "knobs.solve_rtol": [1e-6]}
