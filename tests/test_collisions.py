@@ -335,8 +335,8 @@ def _column(n, side):
 
 
 def test_column_hanging_from_a_fixed_sphere_resolves_as_its_mirror_image():
-    """Spheres pressed *up* against a fixed one (carried by the flow through the top of a
-    periodic cell to the underside of the distributor) are the mirror image of a pile
+    """Spheres pressed *up* against a fixed one (carried by the flow to the top of a
+    periodic cell, under the distributor's image) are the mirror image of a pile
     resting on it: the constraint weights are ordered away from the support on either
     side, so the same events, positions and held velocities come out mirrored (the
     weights along gravity alone ordered the hanging column upside down: thousands of
@@ -379,9 +379,9 @@ def test_dense_bed_mirrored_onto_the_underside_of_its_support():
         np.testing.assert_allclose(b.velocities * MIRROR_Z, a.velocities, atol=1e-8)
 
 
-def test_spheres_wrapped_through_the_top_press_up_against_the_distributor():
+def test_spheres_at_the_top_of_the_cell_press_up_against_the_distributor():
     """The stored step of the sweep point u = 0.6, St = 0.1 at t = 1099 a/U0: 34 spheres
-    carried up through the top of the z-periodic cell touch the distributor from below.
+    carried up to the top of the z-periodic cell touch the distributor's image from below.
     The step resolves in a few events (it hit the 18k-event cap, minutes per step), and
     no sphere is left approaching a fixed one it touches."""
     z = np.load(Path(__file__).resolve().parents[1] / "benchmarks/results/"

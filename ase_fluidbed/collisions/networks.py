@@ -189,8 +189,8 @@ def _label(sph, pairs, cache, net, step, s, T, seeds, nseed):
     their contact impulses are equal and opposite and conserve momentum exactly.
 
     Depth is counted away from the support (``net.orient``): a network whose fixed
-    contacts lie mostly above it along the load — spheres carried by the flow through
-    the top of a z-periodic cell up against the underside of the distributor — is
+    contacts lie mostly above it along the load — spheres carried by the flow up to
+    the top of a z-periodic cell, against the underside of the distributor's image — is
     ordered the other way up.  Ordered along the load alone, the spheres next to the
     support were the lightest and Gauss-Seidel moved the support's reaction through the
     pile a factor ~100 per diameter at a time: events at one instant until the step's

@@ -194,8 +194,9 @@ class Network(structref.StructRefProxy):
         Reference height of the weights of the last local solve [a].
     orient : ndarray, shape (1,)
         Sign of the heights of the current solve: ``+1`` along the load, ``-1`` for a
-        network hanging from its support (spheres carried up against the distributor
-        through the top of a periodic cell): heights always grow away from the support.
+        network hanging from its support (spheres carried up to the top of a z-periodic
+        cell, against the periodic image of the distributor): heights always grow away
+        from the support.
     """
 
 
