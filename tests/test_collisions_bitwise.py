@@ -7,7 +7,11 @@ of the 20 stored dense-bed steps (``benchmarks/results/collision_inputs_dense_St
 St = 0.1, the bed's mean V pointing up) with both load directions, written by
 ``benchmarks/collision_regression.py record`` with the one-file ``collisions.py``.  That
 script checks 1880 steps (stress cases, the benchmark's regimes, the paper preset's
-60-step run) with ``np.array_equal``; this is its cheap sentinel.  Bitwise results hold
+60-step run) with ``np.array_equal``; this is its cheap sentinel.  The mean-V entries were
+re-recorded once, deliberately, when the constraint weights came to be ordered away from
+each network's support (this bed's mean V points up, so with that load every network
+hung from the distributor upside down); the gravity entries are the one-file module's.
+Bitwise results hold
 on one platform (numba, LLVM, CPU): where the digests were written.  A deliberate change
 of the kernel's results re-records them (and says so in its commit).
 """
