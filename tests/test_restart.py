@@ -22,17 +22,22 @@ def small_bed():
 RUN = dict(flow=0.6, stokes=1.0, dt=0.1, sample_interval=0.5, checkpoint_interval=1.0)
 
 
+def _assert_same_frames(a, b, n_frames):
+    """The two runs' trajectories hold ``n_frames`` frames, bitwise equal."""
+    fa = read_h5md(a["trajectory"], index=slice(None))
+    fb = read_h5md(b["trajectory"], index=slice(None))
+    assert len(fa) == len(fb) == n_frames
+    for x, y in zip(fa, fb):
+        assert np.array_equal(x.positions, y.positions)
+        assert np.array_equal(x.get_velocities(), y.get_velocities())
+
+
 def test_resumed_run_is_bitwise_identical(tmp_path):
     a = simulate_point(total_time=4.0, out_dir=tmp_path / "a", atoms=small_bed(), **RUN)
     simulate_point(total_time=2.0, out_dir=tmp_path / "b", atoms=small_bed(), **RUN)
     b = simulate_point(total_time=4.0, out_dir=tmp_path / "b", atoms=small_bed(), **RUN)
     assert b["resumed_from"] == pytest.approx(2.0)
-    fa = read_h5md(a["trajectory"], index=slice(None))
-    fb = read_h5md(b["trajectory"], index=slice(None))
-    assert len(fa) == len(fb) == 9
-    for x, y in zip(fa, fb):
-        assert np.array_equal(x.positions, y.positions)
-        assert np.array_equal(x.get_velocities(), y.get_velocities())
+    _assert_same_frames(a, b, 9)
 
 
 def test_resume_refuses_other_settings(tmp_path):
@@ -141,12 +146,7 @@ def test_checkpoint_with_old_knob_names_resumes_bitwise(tmp_path):
     assert read_checkpoint(ckpt)["settings"] == old and "tol" in old["knobs"]
     b = simulate_point(total_time=4.0, out_dir=tmp_path / "b", atoms=small_bed(), **RUN)
     assert b["resumed_from"] == pytest.approx(2.0)
-    fa = read_h5md(a["trajectory"], index=slice(None))
-    fb = read_h5md(b["trajectory"], index=slice(None))
-    assert len(fa) == len(fb) == 9
-    for x, y in zip(fa, fb):
-        assert np.array_equal(x.positions, y.positions)
-        assert np.array_equal(x.get_velocities(), y.get_velocities())
+    _assert_same_frames(a, b, 9)
     # what the resumed run writes holds the new names
     knobs = read_checkpoint(ckpt)["settings"]["knobs"]
     assert "ewald_tol" in knobs and "tol" not in knobs and "cg_tol" not in knobs
