@@ -65,7 +65,8 @@ class StokesianCalculator(Calculator):
         old name with its new one raises ``TypeError``; :attr:`parameters` and
         :meth:`todict` hold the new names.
     timestep : float, optional
-        Time step [a/U0] the dynamics takes when it is given none (default: the preset's).
+        Time step [a/U0] the dynamics takes when it is given none, at every St (default:
+        the preset's, which may depend on St: ``stokes_timesteps``).
     integrator : "frozen" | "linear", optional
         Time integrator the dynamics takes when it is given none (default: the preset's).
     flow : float
@@ -145,6 +146,8 @@ class StokesianCalculator(Calculator):
                               table_spacing=None, preset=DEFAULT_PRESET,
                               matrix_free_above=MATRIX_FREE_CROSSOVER,
                               timestep=PRESETS[DEFAULT_PRESET].timestep,
+                              stokes_timesteps=[list(r) for r in
+                                                PRESETS[DEFAULT_PRESET].stokes_timesteps],
                               integrator=PRESETS[DEFAULT_PRESET].integrator,
                               **PRESETS[DEFAULT_PRESET].calculator_knobs())
     _HYDRO_KEYS = ("ewald_tol", "xi", "lubrication", "lub_cutoff", "min_gap",
@@ -169,10 +172,20 @@ class StokesianCalculator(Calculator):
     def _resolve(kwargs, preset):
         """``kwargs`` with every preset-controlled knob filled in from ``preset``."""
         kwargs = dict(kwargs)
+        # stokes_timesteps is read back from records (todict): a non-empty rule means no
+        # step was given, and it must be the preset's (it is not a knob of its own)
+        rule = kwargs.pop("stokes_timesteps", None)
         given = {k: kwargs.pop(k) for k in (*CALCULATOR_KNOBS, "timestep", "integrator")
                  if k in kwargs}
+        step = given.pop("timestep", None) if rule else None
         p = resolve_preset(preset, **given)
+        if rule and ([list(map(float, r)) for r in rule] != [list(r) for r in p.stokes_timesteps]
+                     or (step is not None and float(step) != p.timestep)):
+            raise ValueError(f"stokes_timesteps {rule!r} (with timestep {step!r}) is not the "
+                             f"rule of preset {p.name!r}, {p.stokes_timesteps!r}; give "
+                             "timestep= for a fixed step")
         kwargs.update(p.calculator_knobs(), preset=p.name, timestep=p.timestep,
+                      stokes_timesteps=[list(r) for r in p.stokes_timesteps],
                       integrator=p.integrator)
         return kwargs
 
@@ -180,8 +193,14 @@ class StokesianCalculator(Calculator):
     def preset(self):
         """The resolved :class:`~ase_fluidbed.presets.Preset` (name, knobs, overrides)."""
         p = self.parameters
-        return resolve_preset(p["preset"], timestep=p["timestep"], integrator=p["integrator"],
+        return resolve_preset(p["preset"], timestep=self._explicit_timestep(),
+                              integrator=p["integrator"],
                               **{k: p[k] for k in CALCULATOR_KNOBS})
+
+    def _explicit_timestep(self):
+        # None while the preset's St rule of the time step applies (no step was given)
+        p = self.parameters
+        return None if p.get("stokes_timesteps") else p["timestep"]
 
     def todict(self, skip_default=False):
         """Every parameter, the preset's name and each resolved knob included.
@@ -232,9 +251,12 @@ class StokesianCalculator(Calculator):
         kwargs = rename_aliases(kwargs, KNOB_ALIASES, "StokesianCalculator.set")
         if "preset" in kwargs:  # a new preset: its knobs, except those given with it
             kwargs = self._resolve(kwargs, kwargs["preset"])
-        elif "timestep" in kwargs or "integrator" in kwargs or set(kwargs) & set(CALCULATOR_KNOBS):
+        elif set(kwargs) & {"timestep", "integrator", "stokes_timesteps", *CALCULATOR_KNOBS}:
             p = self.parameters
-            current = {k: p[k] for k in (*CALCULATOR_KNOBS, "timestep", "integrator")}
+            current = {k: p[k] for k in (*CALCULATOR_KNOBS, "integrator")}
+            current["timestep"] = self._explicit_timestep()
+            if current["timestep"] is None:
+                del current["timestep"]
             if kwargs.get("linear_solver") == "matrix_free":
                 # no far-field matrix there: the far-field knobs yield unless given now
                 current.update(far_field_refresh=0.0, far_field_precision="double")

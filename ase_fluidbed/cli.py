@@ -77,7 +77,8 @@ def _add_model_arguments(p, point=True):
     s = p.add_argument_group("scene")
     s.add_argument("--scene", default="paper_bed",
                    help="scene name; 'paper_bed' = 256 mobile + 10 fixed spheres, cell "
-                        "(34, 2, 100), settled at u_inf = 0 (paper Sec. II)")
+                        "(34, 2, 100), settled at u_inf = 0 (paper Sec. II); "
+                        "'tall_paper_bed' = the same in a cell (34, 2, 200)")
     if point:
         s.add_argument("--seed", type=int, default=0, help="seed of the initial bed (default 0)")
 
@@ -162,6 +163,13 @@ def _resolved(args):
     return preset, knobs
 
 
+def _steps(preset):
+    """The time step of ``preset`` in words: one value, or its St rule."""
+    if not preset.stokes_timesteps:
+        return f"{preset.timestep:g}"
+    return ", ".join(f"{dt:g} at St >= {st:g}" for st, dt in preset.stokes_timesteps)
+
+
 def _cmd_sweep(args):
     from .sweep import (FULL_RUN, PAPER_FLOWS, PAPER_STOKES, QUICK_POINTS, QUICK_RUN,
                         full_grid_points, grid, run_sweep)
@@ -171,7 +179,8 @@ def _cmd_sweep(args):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)
     preset, extra = _resolved(args)
-    run["dt"] = preset.timestep
+    # a step given with --dt holds at every point; else each point takes the preset's at its St
+    run["dt"] = preset.timestep if "timestep" in preset.overrides else preset.timestep_at
     seeds = args.seeds or [0]
     if args.flows or args.stokes_values:
         points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, seeds)
@@ -188,7 +197,7 @@ def _cmd_sweep(args):
     if args.out is None:
         args.out = "results/paper_quick" if args.grid == "quick" else "results/paper_full"
     print(f"{len(points)} points x {run['total_time']:g} a/U0 -> {args.out} (preset "
-          f"{preset.name}, dt {preset.timestep:g}, knobs {knobs})")
+          f"{preset.name}, dt {_steps(preset)}, knobs {knobs})")
     res = run_sweep(None, None, out_dir=args.out, points=points, n_workers=args.workers,
                     simulate=simulate,
                     scheduler=args.scheduler, retries=args.retries, force=args.force,
@@ -262,11 +271,14 @@ def _cmd_run(args):
 
         _print_si(system, flow, stokes, get_scene(args.scene, seed=args.seed, progress=True))
     out = Path(args.out)
-    print(f"preset {preset.name} (dt {preset.timestep:g} a/U0, {preset.integrator} integrator"
+    dt = preset.timestep_at(args.stokes)
+    print(f"preset {preset.name} (dt {dt:g} a/U0 at St = {args.stokes:g}, "
+          f"{preset.integrator} integrator"
           + (f"; overrides: {', '.join(preset.overrides)}" if preset.overrides else "") + ")")
     try:
         res = simulate_point(args.flow, args.stokes, seed=args.seed, total_time=args.time,
-                             dt=preset.timestep, sample_interval=args.write_every, out_dir=out,
+                             dt=dt if "timestep" in preset.overrides else None,
+                             sample_interval=args.write_every, out_dir=out,
                              scene=args.scene, checkpoint_interval=args.checkpoint_every,
                              resume=args.resume, progress=True, **preset.simulate_knobs(),
                              **extra)
@@ -305,7 +317,7 @@ def _cmd_run(args):
     print()
     if steps:
         print(f"{steps} steps in {res['seconds']:.1f} s ({1e3 * res['seconds_per_step']:.1f} ms/step): "
-              f"{steps * preset.timestep / res['seconds']:.3g} a/U0 per wall second")
+              f"{steps * dt / res['seconds']:.3g} a/U0 per wall second")
     print(f"trajectory: {traj} (H5MD, {n_frames} frames: ase gui / ase.io.read / "
           f"MDAnalysis.Universe) and {xyz} (every {xyz_every} frames)")
     print(f"observables: {out / 'observables.csv'}, {out / 'observables.png'}; snapshots: {snaps}"

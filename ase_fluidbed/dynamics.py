@@ -43,7 +43,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
         ``terminal_velocities`` (normally :class:`~ase_fluidbed.StokesianCalculator`).
     timestep : float, optional
         Time step [a/U0] (reduced units, *not* ASE fs).  Default: the time step of the
-        calculator's preset (:mod:`ase_fluidbed.presets`).
+        calculator's preset at this ``stokes`` (:meth:`ase_fluidbed.presets.Preset.timestep_at`;
+        the fast preset takes a shorter step below St = 10).
     stokes : float
         Effective Stokes number ``St`` [a/U0], the velocity relaxation time; ``>= 0``.
     integrator : "frozen" | "linear", optional
@@ -100,9 +101,9 @@ class EffectiveStokesDynamics(MolecularDynamics):
         if atoms.calc is None:
             raise ValueError("atoms has no calculator: attach a StokesianCalculator first")
         self._check_constraints(atoms)
-        timestep, integrator = self._preset_defaults(atoms.calc, timestep, integrator)
-        timestep = float(timestep)
         stokes = float(stokes)
+        timestep, integrator = self._preset_defaults(atoms.calc, timestep, integrator, stokes)
+        timestep = float(timestep)
         if not (np.isfinite(timestep) and timestep > 0):
             raise ValueError(f"timestep must be a positive number [a/U0], got {timestep!r}")
         if stokes == np.inf:
@@ -155,14 +156,17 @@ class EffectiveStokesDynamics(MolecularDynamics):
                              f"spheres); remove the constraint(s) {other}")
 
     @staticmethod
-    def _preset_defaults(calc, timestep, integrator):
-        # the calculator's preset (ase_fluidbed.presets) carries the time step and the
-        # integrator; a foreign calculator has none, so they must be given
+    def _preset_defaults(calc, timestep, integrator, stokes):
+        # the calculator's preset (ase_fluidbed.presets) carries the time step (perhaps as
+        # a rule of St) and the integrator; a foreign calculator has none: give them
         params = getattr(calc, "parameters", None) or {}
         if timestep is None:
             timestep = params.get("timestep")
             if timestep is None:
                 raise TypeError("timestep= is needed: the calculator has no preset time step")
+            rule = params.get("stokes_timesteps") or ()
+            if rule and np.isfinite(stokes) and stokes >= 0:
+                timestep = next(dt for st_min, dt in rule if stokes >= st_min)
         if integrator is None:
             integrator = params.get("integrator", "frozen")
         return timestep, integrator

@@ -84,6 +84,12 @@ class Preset:
         in time over a step, second order; :mod:`ase_fluidbed.dynamics`).
     overrides : tuple of str
         Names of the entries that differ from the registry's preset.
+    stokes_timesteps : tuple of (float, float)
+        The time step as a rule of the Stokes number: ``(St_min, dt)`` pairs, ``St_min``
+        decreasing to 0; a run at ``St`` takes the ``dt`` of the first pair with
+        ``St >= St_min`` (:meth:`timestep_at`).  Empty: ``timestep`` at every St (the
+        rule is dropped when a time step is given explicitly).  ``timestep`` is then the
+        step of the largest St.
     """
 
     name: str
@@ -91,6 +97,17 @@ class Preset:
     timestep: float
     integrator: str
     overrides: tuple = field(default=())
+    stokes_timesteps: tuple = field(default=())
+
+    def timestep_at(self, stokes):
+        """The time step [a/U0] of a run at Stokes number ``stokes`` (>= 0)."""
+        stokes = float(stokes)
+        if not stokes >= 0:
+            raise ValueError(f"stokes (St) must be >= 0, got {stokes!r}")
+        for st_min, dt in self.stokes_timesteps:
+            if stokes >= st_min:
+                return dt
+        return self.timestep
 
     def calculator_knobs(self):
         """The calculator knobs as a plain dict (a copy)."""
@@ -105,13 +122,17 @@ class Preset:
     def todict(self):
         """JSON-able record: name, every resolved knob, time step, integrator, overrides."""
         return dict(preset=self.name, **self.calculator_knobs(), timestep=self.timestep,
+                    stokes_timesteps=[list(p) for p in self.stokes_timesteps],
                     integrator=self.integrator, overrides=list(self.overrides))
 
 
-def _preset(name, timestep, integrator, **knobs):
+def _preset(name, timestep, integrator, stokes_timesteps=(), **knobs):
     missing = set(CALCULATOR_KNOBS) - set(knobs)
     assert not missing, missing
-    return Preset(name, _knobs(knobs), float(timestep), integrator)
+    rule = tuple((float(st), float(dt)) for st, dt in stokes_timesteps)
+    assert not rule or (rule[-1][0] == 0.0 and rule[0][1] == timestep
+                        and all(a[0] > b[0] for a, b in zip(rule, rule[1:])))
+    return Preset(name, _knobs(knobs), float(timestep), integrator, stokes_timesteps=rule)
 
 
 def _knobs(knobs):
@@ -119,18 +140,24 @@ def _knobs(knobs):
 
 
 _PAPER_MODEL = dict(lub_cutoff=4.0, min_gap=1e-6)
+#: The fast preset's time step against St (module docstring: the measurements behind it).
+FAST_STOKES_TIMESTEPS = ((10.0, 0.5), (0.0, 0.35))
 
 PRESETS = MappingProxyType({
     "paper": _preset("paper", 0.05, "frozen", ewald_tol=1e-6, far_field_refresh=0.0,
                      far_field_precision="double", linear_solver="direct", solve_rtol=1e-8,
                      pair_skin=0.5, **_PAPER_MODEL),
-    "fast": _preset("fast", 0.5, "linear", ewald_tol=1e-5, far_field_refresh=0.0,
+    "fast": _preset("fast", 0.5, "linear", stokes_timesteps=FAST_STOKES_TIMESTEPS,
+                    ewald_tol=1e-5, far_field_refresh=0.0,
                     far_field_precision="single", linear_solver="mixed", solve_rtol=1e-6,
                     pair_skin=0.5, **_PAPER_MODEL),
     "reference": _preset("reference", 0.01, "linear", ewald_tol=1e-8, far_field_refresh=0.0,
                          far_field_precision="double", linear_solver="direct",
                          solve_rtol=1e-10, pair_skin=0.5, **_PAPER_MODEL),
 })
+
+
+_RULE = object()  # resolve_preset(<Preset>): keep the preset's St rule of the time step
 
 
 @accepts_aliases(KNOB_NAME_ALIASES, "resolve_preset")
@@ -161,6 +188,8 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
         An old knob name given with its new one.
     """
     if isinstance(name, Preset):  # a resolved preset: its values are the base
+        if timestep is None and name.stokes_timesteps:  # its own rule, not a fixed step
+            timestep = _RULE
         return resolve_preset(name.name, timestep=name.timestep if timestep is None else timestep,
                               integrator=name.integrator if integrator is None else integrator,
                               **{**dict(name.knobs), **overrides})
@@ -177,13 +206,19 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
         # no far-field matrix exists there: the preset's far-field knobs cannot apply
         knobs.update(far_field_refresh=0.0, far_field_precision="double")
     knobs.update(given)
+    if timestep is _RULE:
+        timestep = None
+    elif timestep is not None:  # a step given explicitly holds at every St
+        base = replace(base, stokes_timesteps=())
     ts = base.timestep if timestep is None else float(timestep)
     if not ts > 0 or ts != ts or ts == float("inf"):
         raise ValueError(f"dt must be a positive time [a/U0] (the time step), got {timestep!r}")
+    rule = PRESETS[name].stokes_timesteps
     integ = base.integrator if integrator is None else str(integrator)
     if integ not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     diff = tuple(sorted(k for k in knobs if knobs[k] != base.knobs[k]))
-    diff += ("timestep",) * (ts != base.timestep) + ("integrator",) * (integ != base.integrator)
+    diff += (("timestep",) * (ts != base.timestep or base.stokes_timesteps != rule)
+             + ("integrator",) * (integ != base.integrator))
     return replace(base, knobs=_knobs(knobs), timestep=ts, integrator=integ,
                    overrides=diff)

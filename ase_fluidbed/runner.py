@@ -114,7 +114,8 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=None, sample_in
     total_time : float
         Simulated time [a/U0].
     dt : float, optional
-        Time step [a/U0]; default: the preset's.
+        Time step [a/U0] at every St; default: the preset's at ``stokes``
+        (:meth:`~ase_fluidbed.presets.Preset.timestep_at`).
     sample_interval : float
         Time between trajectory frames [a/U0] (rounded to a whole number of steps).
     out_dir : path-like
@@ -165,7 +166,8 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=None, sample_in
     resolved = resolve_preset(preset, timestep=dt, integrator=integrator,
                               **{k: knobs.pop(k) for k in CALCULATOR_KNOBS if k in knobs})
     knobs.update(resolved.calculator_knobs())
-    dt, integrator = resolved.timestep, resolved.integrator
+    fixed_step = dt is not None
+    dt, integrator = resolved.timestep_at(stokes), resolved.integrator
     for name, value in (("total_time", total_time), ("dt", dt), ("sample_interval", sample_interval),
                         ("checkpoint_interval", checkpoint_interval)):
         if not (np.isfinite(value) and value > 0):
@@ -180,7 +182,9 @@ def simulate_point(flow, stokes, *, seed=0, total_time=100.0, dt=None, sample_in
                               integrator=integrator, preset=resolved.name)
     if atoms is None:
         atoms = get_scene(scene, seed=seed, progress=progress)
-    atoms.calc = StokesianCalculator(flow=flow, preset=resolved.name, timestep=dt,
+    # the calculator records the preset's St rule of the step unless a step was given
+    atoms.calc = StokesianCalculator(flow=flow, preset=resolved.name,
+                                     **({"timestep": dt} if fixed_step else {}),
                                      integrator=integrator, **knobs)
     dyn = EffectiveStokesDynamics(atoms, timestep=dt, stokes=stokes, integrator=integrator)
     sample_every = max(1, int(round(sample_interval / dt)))

@@ -317,7 +317,26 @@ def _read_scene(path):
     return atoms
 
 
-SCENES = {"paper_bed": paper_bed}
+def tall_paper_bed(seed=0, **kwargs):
+    """The paper's scene in a cell twice as tall: 256 mobile + 10 fixed spheres, cell
+    (34, 2, 200), planar, settled.
+
+    In the paper's cell (L_z = 100 a, periodic in z) a bed expanded by u_inf >~ 0.6 reaches
+    the underside of the distributor's periodic image and packs against it; this scene
+    tells what the bed does with room to expand (the full grid's report compares).
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the initial lattice jitter (built and cached on first use).
+    **kwargs
+        Passed to :func:`bed`.
+    """
+    cell = (PAPER_CELL[0], PAPER_CELL[1], 2 * PAPER_CELL[2])
+    return bed(PAPER_N_MOBILE, PAPER_N_FIXED, cell, planar=True, seed=seed, **kwargs)
+
+
+SCENES = {"paper_bed": paper_bed, "tall_paper_bed": tall_paper_bed}
 
 
 def get_scene(name, **kwargs):

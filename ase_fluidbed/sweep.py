@@ -108,7 +108,8 @@ def full_grid_points(line_seeds=FULL_LINE_SEEDS, other_seeds=FULL_OTHER_SEEDS):
 
 #: Run settings [a/U0] of the quick grid (16 points; ~3 hours on the 2-core reference machine,
 #: whose two cores are hyperthreads: a point takes 6-20 min per worker) and the full grid.
-#: The time step ``dt`` comes from the preset (``ase-fluidbed sweep --preset``).
+#: The time step ``dt`` comes from the preset at each point's St (``ase-fluidbed sweep
+#: --preset``; ``--dt`` fixes one step for every point).
 QUICK_RUN = dict(total_time=2000.0, sample_interval=1.0)
 FULL_RUN = dict(total_time=4000.0, sample_interval=1.0)
 #: The preset sweeps run with (:mod:`ase_fluidbed.presets`): the package's default.
@@ -355,6 +356,8 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
         function) for process-based workers.
     total_time, dt, sample_interval : float, optional
         Run settings [a/U0] passed to ``simulate`` (None: the callable's default).
+        ``dt`` may also be a function of St, the time step of each point (the CLI passes
+        :meth:`~ase_fluidbed.presets.Preset.timestep_at`): each point records its own.
     knobs : dict, optional
         Further keyword arguments of ``simulate`` (old knob names are passed and recorded
         under their new ones).
@@ -394,20 +397,24 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
         points = grid(flows, stokes, seeds)
     else:
         points = [(float(f), float(s), int(sd)) for f, s, sd in points]
-    run_settings = {"total_time": total_time, "dt": dt, "sample_interval": sample_interval}
     knobs = rename_aliases(knobs or {}, KNOB_ALIASES, "run_sweep")
-    recorded = {**run_settings, "knobs": knobs}
+
+    def run_settings(p):  # a point's run settings: dt may be a rule of St
+        return {"total_time": total_time, "dt": float(dt(p[1])) if callable(dt) else dt,
+                "sample_interval": sample_interval}
+
     rows = {}
     todo = []
     for p in points:
-        s = None if force else load_valid_summary(out / "points" / point_id(*p), *p, recorded)
+        s = None if force else load_valid_summary(out / "points" / point_id(*p), *p,
+                                                  {**run_settings(p), "knobs": knobs})
         if s is not None:
             rows[p] = s
         else:
             todo.append(p)
     n_skipped = len(points) - len(todo)
-    task_kw = dict(out_dir=str(out), simulate=simulate, run_settings=run_settings,
-                   knobs=knobs, summarize_kwargs=summarize_kwargs, force=force)
+    task_kw = dict(out_dir=str(out), simulate=simulate, knobs=knobs,
+                   summarize_kwargs=summarize_kwargs, force=force)
     bar = tqdm(total=len(points), initial=n_skipped, desc="sweep", unit="point",
                disable=not progress, file=sys.stderr)
     n_failed = 0
@@ -427,7 +434,7 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
             for p in todo:
                 for attempt in range(int(retries) + 1):
                     try:
-                        rows[p] = run_point(*p, **task_kw)
+                        rows[p] = run_point(*p, **task_kw, run_settings=run_settings(p))
                         break
                     except Exception as exc:  # noqa: BLE001 - recorded, sweep goes on
                         if attempt == int(retries):
@@ -440,7 +447,8 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
             try:
                 futs = {}
                 for p in todo:
-                    f = client.submit(run_point, *p, **task_kw, retries=int(retries),
+                    f = client.submit(run_point, *p, **task_kw, run_settings=run_settings(p),
+                                      retries=int(retries),
                                       pure=False, key=f"point-{point_id(*p)}-{os.urandom(4).hex()}")
                     futs[f] = p
                 for f in as_completed(list(futs)):

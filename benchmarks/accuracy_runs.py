@@ -37,8 +37,9 @@ T_START = 400.0
 SAMPLE = 0.5
 
 
-def resolve(name):
-    """``(knobs, dt, integrator)`` of a setting name (see the module docstring)."""
+def resolve(name, stokes):
+    """``(knobs, dt, integrator)`` of a setting name (see the module docstring) at ``St``:
+    the preset's time step may depend on St (:meth:`ase_fluidbed.presets.Preset.timestep_at`)."""
     from ase_fluidbed.presets import resolve_preset
 
     if name.startswith("lub"):
@@ -55,7 +56,7 @@ def resolve(name):
         p = resolve_preset(base, **over)
     else:
         p = resolve_preset(name)
-    return p.calculator_knobs(), p.timestep, p.integrator
+    return p.calculator_knobs(), p.timestep_at(stokes), p.integrator
 
 
 def same_case(recorded, settings):
@@ -76,6 +77,59 @@ def case_name(flow, stokes, seed):
 def folder(name):
     """A setting's folder name (no ``:``, which some file systems refuse)."""
     return name.replace(":", "+")
+
+
+def adopt(name):
+    """Give ``name`` the stored cases it would run identically, copied from other settings.
+
+    A case is the same simulation under two setting names when knobs, time step,
+    integrator, point, seed and windows agree (e.g. ``fast`` at St = 1 is
+    ``fast:timestep=0.35`` once the fast preset takes 0.35 there).  A case of ``name``
+    whose record no longer matches what ``name`` resolves to is moved to the folder of
+    the setting it was run as (``<base>:timestep=<dt>``), then the matching cases of
+    other settings are copied in, each marked ``copied_from``.  Returns the copies.
+    """
+    recs = {f: json.loads(f.read_text()) for f in sorted(OUT_ROOT.glob("*/*.json"))}
+    base = name.partition(":")[0]
+    for f, rec in list(recs.items()):  # stale cases of `name`: to their true label
+        c = rec["case"]
+        if c["setting"] != name or same_case(c, _settings(name, c)):
+            continue
+        true = f"{base}:timestep={c['dt']:g}"
+        if not same_case(c, dict(_settings(true, c), setting=name)):
+            raise RuntimeError(f"{f}: cannot name the setting it was run as")
+        rec["case"]["setting"] = true
+        dest = OUT_ROOT / folder(true) / f.name
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        if dest.exists():
+            raise FileExistsError(dest)
+        dest.write_text(json.dumps(rec, indent=1, default=float))
+        f.unlink()
+        recs[dest] = recs.pop(f)
+        print(f"moved {f} -> {dest}")
+    copied = []
+    for f, rec in recs.items():
+        c = rec["case"]
+        if c["setting"] == name:
+            continue
+        dest = OUT_ROOT / folder(name) / f.name
+        want = _settings(name, c)
+        if dest.exists() or not same_case(dict(c, setting=name), want):
+            continue
+        new = dict(rec, case=dict(c, setting=name), copied_from=c["setting"])
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        dest.write_text(json.dumps(new, indent=1, default=float))
+        copied.append(dest)
+        print(f"copied {f} -> {dest}")
+    return copied
+
+
+def _settings(name, case):
+    """The case settings ``run_case`` records for ``name`` at ``case``'s point and windows."""
+    knobs, dt, integrator = resolve(name, case["stokes"])
+    return dict(setting=name, knobs=knobs, dt=dt, integrator=integrator, flow=case["flow"],
+                stokes=case["stokes"], seed=case["seed"], total_time=case["total_time"],
+                t_start=case["t_start"], sample_interval=case["sample_interval"])
 
 
 def diffusion_x(traj, t_start, t_end, n_blocks=5):
@@ -111,7 +165,7 @@ def run_case(name, flow, stokes, seed, total=TOTAL, t_start=T_START, sample=SAMP
     from ase_fluidbed.analysis.summary import summarize_run
     from ase_fluidbed.runner import simulate_point
 
-    knobs, dt, integrator = resolve(name)
+    knobs, dt, integrator = resolve(name, stokes)
     settings = dict(setting=name, knobs=knobs, dt=dt, integrator=integrator, flow=flow,
                     stokes=stokes, seed=seed, total_time=total, t_start=t_start,
                     sample_interval=sample)
@@ -157,7 +211,14 @@ def main(argv=None):
     ap.add_argument("--add-dx", action="store_true",
                     help="add D_x and the void statistics to finished summaries that lack "
                          "them (from the trajectories in runs/accuracy/)")
+    ap.add_argument("--adopt", action="store_true",
+                    help="give each of --settings the stored cases of other settings that "
+                         "are the same simulation (see adopt()), then stop")
     args = ap.parse_args(argv)
+    if args.adopt:
+        for name in args.settings:
+            adopt(name)
+        return
     if args.add_dx:
         for f in sorted(OUT_ROOT.glob("*/*.json")):
             rec = json.loads(f.read_text())

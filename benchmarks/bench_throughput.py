@@ -47,6 +47,9 @@ POINTS = ((0.3, 10.0), (0.3, 1.0), (0.15, 10.0))
 # the corners of the paper's grid, where the issue-13 table did not look (issue 14's
 # spot check of the fast preset against the paper preset)
 CORNERS = ((0.05, 0.1), (0.05, 100.0), (0.8, 0.1), (0.8, 100.0))
+# the bottom of the St range at the developed flow: where the fast preset's step rule
+# (Preset.timestep_at) was checked below St = 1
+LOW_STOKES = ((0.3, 0.1),)
 # void statistics (analysis.voids): compared too, outside the pass criterion (no in-run
 # error: the seed scatter is their error)
 STRUCTURE = (("bubble_rate", "bubbles per a/U0"), ("rise_velocity", "rise velocity [U0]"),
@@ -56,18 +59,18 @@ ACCURACY = RESULTS / "accuracy"
 
 
 # ------------------------------------------------------------------- throughput
-def _setting(name):
-    """``(knobs, dt, integrator)`` of a setting name of ``accuracy_runs.py``."""
+def _setting(name, stokes):
+    """``(knobs, dt, integrator)`` of a setting name of ``accuracy_runs.py`` at ``St``."""
     from accuracy_runs import resolve
 
-    return resolve(name)
+    return resolve(name, stokes)
 
 
 def _dynamics(name, state):
     from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
     from ase_fluidbed.scenes import paper_bed
 
-    knobs, dt, integrator = _setting(name)
+    knobs, dt, integrator = _setting(name, STATES[state]["stokes"])
     atoms = paper_bed()
     if state == "developed":
         z = np.load(RESULTS / "state_u0.3_St10_t1000.npz")
@@ -250,7 +253,9 @@ def markdown(result):
                          ("Lubrication range against the fast preset's 4 a",
                           result["lubrication"]),
                          ("The grid's corners: fast against paper (issue 14)",
-                          result.get("corners") or {})):
+                          result.get("corners") or {}),
+                         ("St = 0.1 at u∞ = 0.3: time steps against paper",
+                          result.get("low_stokes") or {})):
         lines += ["", f"## {title}", ""]
         for s, c in block.items():
             verdict = "passes" if c["passes"] else (
@@ -332,8 +337,10 @@ def main(argv=None):
     path = RESULTS / "bench_throughput.json"
     old = json.loads(path.read_text()) if path.exists() else {}
     table, lub = accuracy(runs)
-    corners = {"fast": compare(runs, "fast", points=CORNERS)}
-    result = dict(old, accuracy=table, lubrication=lub, corners=corners,
+    others = [s for s in runs if s != "paper" and not s.startswith("lub")]
+    corners = {s: compare(runs, s, points=CORNERS) for s in others}
+    low = {s: compare(runs, s, points=LOW_STOKES) for s in others}
+    result = dict(old, accuracy=table, lubrication=lub, corners=corners, low_stokes=low,
                   structure={s: structure(runs, s) for s in table})
     if not args.accuracy_only:
         names = ["fast", "paper", "reference"] + [s for s in table if s not in ("fast",)]

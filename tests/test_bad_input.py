@@ -348,6 +348,20 @@ def test_unknown_scene():
         get_scene("paper_bad")
 
 
+def test_tall_paper_bed_is_the_paper_bed_with_room_above():
+    from ase_fluidbed.scenes import PAPER_CELL, tall_paper_bed
+
+    tall = get_scene("tall_paper_bed", settled=False)
+    short = get_scene("paper_bed", settled=False)
+    assert np.allclose(np.diag(tall.cell), [34.0, 2.0, 200.0]) and PAPER_CELL[2] == 100.0
+    assert len(tall) == len(short) == 266
+    fixed = tall.arrays["fixed"].astype(bool)
+    assert fixed.sum() == 10
+    # the same distributor, the same (unsettled) packing start: only the cell differs
+    assert np.allclose(tall.positions[fixed], short.positions[fixed])
+    assert tall_paper_bed.__doc__ and "(34, 2, 200)" in tall_paper_bed.__doc__
+
+
 def test_unknown_scene_runner(tmp_path):
     with pytest.raises(ValueError, match=r"unknown scene 'nope'"):
         simulate_point(0.3, 1.0, out_dir=tmp_path, scene="nope", **RUN)

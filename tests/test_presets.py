@@ -71,8 +71,11 @@ def test_dynamics_takes_time_step_and_integrator_from_the_preset():
     dyn = EffectiveStokesDynamics(atoms, stokes=1.0)
     assert dyn.dt == 0.05 and dyn.integrator == "frozen"
     atoms.calc = StokesianCalculator()
-    dyn = EffectiveStokesDynamics(atoms, stokes=1.0)
-    assert dyn.dt == PRESETS["fast"].timestep and dyn.integrator == "linear"
+    dyn = EffectiveStokesDynamics(atoms, stokes=10.0)
+    assert dyn.dt == PRESETS["fast"].timestep == 0.5 and dyn.integrator == "linear"
+    # below St = 10 the fast preset takes the step its accuracy runs passed at (St = 1, 0.1)
+    assert EffectiveStokesDynamics(atoms, stokes=1.0).dt == 0.35
+    assert EffectiveStokesDynamics(atoms, stokes=0.0).dt == 0.35
     dyn = EffectiveStokesDynamics(atoms, timestep=0.1, stokes=1.0, integrator="frozen")
     assert dyn.dt == 0.1 and dyn.integrator == "frozen"
     assert dyn.todict()["integrator"] == "frozen"
@@ -109,7 +112,7 @@ def test_runner_records_the_preset_and_resumes_bitwise(tmp_path, preset):
     assert np.array_equal(a["positions"], b["positions"])
     assert np.array_equal(a["velocities"], b["velocities"])
     s = full["settings"]
-    assert s["preset"] == preset and s["dt"] == PRESETS[preset].timestep
+    assert s["preset"] == preset and s["dt"] == PRESETS[preset].timestep_at(1.0)
     assert s["knobs"] == {k: PRESETS[preset].knobs[k] for k in sorted(PRESETS[preset].knobs)}
     assert s.get("integrator", "frozen") == PRESETS[preset].integrator
     run = json.loads((tmp_path / "full" / "run.json").read_text())
@@ -215,3 +218,48 @@ def test_calculator_old_names_give_identical_velocities():
     assert np.array_equal(old, velocities(ewald_tol=1e-3, solve_rtol=1e-12))
     assert not np.array_equal(old, velocities(ewald_tol=1e-3))  # cg_tol took effect
     assert not np.array_equal(old, velocities(solve_rtol=1e-12))  # tol took effect
+
+
+def test_fast_time_step_is_a_rule_of_st_that_an_explicit_step_replaces():
+    fast, paper = PRESETS["fast"], PRESETS["paper"]
+    # St >= 10: 0.5 a/U0; below: 0.35 (the bias of 0.5 at St = 1 is measured, module doc)
+    assert [fast.timestep_at(st) for st in (100, 10, 9.99, 5, 1, 0.1, 0)] == \
+        [0.5, 0.5, 0.35, 0.35, 0.35, 0.35, 0.35]
+    assert {paper.timestep_at(st) for st in (0, 1, 100)} == {0.05}
+    with pytest.raises(ValueError, match="St"):
+        fast.timestep_at(-1.0)
+    # a step given explicitly holds at every St, even the preset's own top step
+    fixed = resolve_preset("fast", timestep=0.5)
+    assert fixed.stokes_timesteps == () and fixed.timestep_at(1.0) == 0.5
+    assert fixed.overrides == ("timestep",)
+    assert resolve_preset("paper", timestep=0.05).overrides == ()
+    # re-resolving a resolved preset keeps what it was: its rule, or its fixed step
+    assert resolve_preset(resolve_preset("fast", tol=1e-6)).stokes_timesteps == \
+        fast.stokes_timesteps
+    assert resolve_preset(fixed).stokes_timesteps == ()
+    rec = fast.todict()
+    assert rec["stokes_timesteps"] == [[10.0, 0.5], [0.0, 0.35]] and rec["timestep"] == 0.5
+
+
+def test_calculator_carries_the_rule_until_a_step_is_given():
+    atoms = small_bed()
+    calc = StokesianCalculator(flow=0.3)
+    assert calc.parameters["stokes_timesteps"] == [[10.0, 0.5], [0.0, 0.35]]
+    calc.set(ewald_tol=1e-6)  # another knob keeps the rule
+    assert calc.preset.stokes_timesteps == PRESETS["fast"].stokes_timesteps
+    atoms.calc = calc
+    assert EffectiveStokesDynamics(atoms, stokes=2.0).dt == 0.35
+    # a calculator rebuilt from its record is the same preset with the same rule
+    again = StokesianCalculator(**calc.todict())
+    assert again.preset == calc.preset
+    calc.set(timestep=0.2)  # an explicit step: at every St
+    assert calc.parameters["stokes_timesteps"] == [] and "timestep" in calc.preset.overrides
+    assert EffectiveStokesDynamics(atoms, stokes=2.0).dt == 0.2
+    assert EffectiveStokesDynamics(atoms, stokes=20.0).dt == 0.2
+    assert StokesianCalculator(**calc.todict()).preset == calc.preset
+    calc.set(preset="fast")  # the preset again: its rule again
+    assert EffectiveStokesDynamics(atoms, stokes=2.0).dt == 0.35
+    with pytest.raises(ValueError, match="not the rule of preset"):
+        StokesianCalculator(stokes_timesteps=[[0.0, 0.1]])
+    with pytest.raises(ValueError, match="not the rule of preset"):
+        StokesianCalculator(preset="paper", stokes_timesteps=[[10.0, 0.5], [0.0, 0.35]])

@@ -134,7 +134,7 @@ def _today_fast_settings():
     from ase_fluidbed.sweep import FULL_RUN
 
     fast = PRESETS["fast"]
-    return {**FULL_RUN, "dt": fast.timestep, "knobs": fast.simulate_knobs()}
+    return {**FULL_RUN, "dt": fast.timestep_at, "knobs": fast.simulate_knobs()}
 
 
 def test_committed_point_with_old_knob_names_is_still_skipped(tmp_path):
@@ -149,10 +149,11 @@ def test_committed_point_with_old_knob_names_is_still_skipped(tmp_path):
     assert "ewald_tol" not in old_knobs
     today = _today_fast_settings()
     assert "ewald_tol" in today["knobs"] and "tol" not in today["knobs"]
-    s = load_valid_summary(src, 0.2, 10.0, 0, today)
+    at_10 = {**today, "dt": today["dt"](10.0)}
+    s = load_valid_summary(src, 0.2, 10.0, 0, at_10)
     assert s is not None and s["point_id"] == "u0.2_St10_seed0"
     # normalising does not accept anything: another Ewald tolerance is another setting
-    other = {**today, "knobs": {**today["knobs"], "ewald_tol": 1e-6}}
+    other = {**at_10, "knobs": {**today["knobs"], "ewald_tol": 1e-6}}
     assert load_valid_summary(src, 0.2, 10.0, 0, other) is None
     # a rerun of the sweep over a copy of the committed point skips it
     pdir = tmp_path / "points" / "u0.2_St10_seed0"
@@ -189,3 +190,29 @@ def test_sweep_passes_and_records_the_new_knob_names(tmp_path):
     assert run_point(0.2, 10.0, 0, knobs={"tol": 1e-6, "cg_tol": 1e-9}, **kw)["skipped"] is True
     with pytest.raises(TypeError, match="got both"):
         run_point(0.2, 10.0, 0, knobs={"tol": 1e-6, "ewald_tol": 1e-6}, **kw)
+
+
+def test_sweep_takes_each_points_time_step_from_a_rule_of_st(tmp_path):
+    # the fast preset's step depends on St: each point runs and records its own, and a
+    # rerun skips exactly the points whose recorded step is still the rule's
+    steps = {}
+
+    def simulate(flow, stokes, *, seed, out_dir, dt, **kw):
+        steps[stokes] = dt
+        return synthetic_simulate_point(flow, stokes, seed=seed, out_dir=out_dir, n_mobile=16,
+                                        dt=dt, total_time=kw["total_time"],
+                                        sample_interval=kw["sample_interval"])
+
+    def rule(st):
+        return 0.5 if st >= 10 else 0.25
+
+    kw = dict(points=[(0.2, 1.0, 0), (0.2, 10.0, 0)], out_dir=tmp_path, simulate=simulate,
+              total_time=SETTINGS["total_time"], sample_interval=SETTINGS["sample_interval"],
+              scheduler="sync", retries=0, progress=False, summarize_kwargs=FAST)
+    res = run_sweep(None, None, dt=rule, **kw)
+    assert res.computed == 2 and steps == {1.0: 0.25, 10.0: 0.5}
+    recorded = {r["stokes"]: r["settings"]["run"]["dt"] for r in res.rows}
+    assert recorded == {1.0: 0.25, 10.0: 0.5}
+    steps.clear()
+    res = run_sweep(None, None, dt=lambda st: 0.5 if st >= 10 else 0.35, **kw)
+    assert res.skipped == 1 and steps == {1.0: 0.35}

@@ -7,7 +7,7 @@ structures that go with them through every kernel (:class:`Pairs`, :class:`PairC
 tuple of fifteen arrays costs fifteen reference-count updates on the way in and out (most
 of a step's time, measured).  The small constant ones (:class:`StepConfig`,
 :class:`Step`, :class:`Instant`, :class:`Projection`, :class:`Candidates`) are
-:class:`typing.NamedTuple`\ s of scalars.  Either way the kernels read ``net.height``,
+:class:`typing.NamedTuple` records of scalars.  Either way the kernels read ``net.height``,
 not ``ws[7]``.  What a kernel changes in place is an array; scalars that change during a
 step are 1-element arrays (``cache.solve``, ``net.n_changed``).
 
