@@ -78,7 +78,8 @@ class Preset:
         Every knob of :data:`CALCULATOR_KNOBS` (read-only; iterates the new names, a
         lookup by an old name — ``knobs["tol"]`` — reads its new one).
     timestep : float
-        Time step [a/U0].
+        Time step [a/U0]: the only one, or the step of the largest St when
+        ``stokes_timesteps`` is a rule (:meth:`timestep_at` gives a run's step).
     integrator : str
         ``"frozen"`` (V constant over a step, first order) or ``"linear"`` (V linear
         in time over a step, second order; :mod:`ase_fluidbed.dynamics`).
@@ -169,7 +170,8 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
     name : str
         One of :data:`PRESETS`.
     timestep : float, optional
-        Time step [a/U0] instead of the preset's.
+        Time step [a/U0] instead of the preset's, at every St (it replaces the preset's
+        rule of St, ``stokes_timesteps``).
     integrator : str, optional
         One of :data:`INTEGRATORS` instead of the preset's.
     **overrides

@@ -49,3 +49,18 @@ def test_movie_frames_share_axes_and_sizes(run_dir):
     assert len(frames) == 16                       # 31 frames, every 2 a/U0
     assert len({f.size for f in frames}) == 1      # one frame size: fixed axes
     assert meta["size"][0] % 2 == 0 and meta["size"][1] % 2 == 0
+
+
+def test_main_job_takes_the_presets_step_at_its_st(tmp_path, capsys):
+    import json
+
+    # the fast preset's step depends on St (0.35 below St = 10); --dt fixes one
+    assert main(["run", "--stokes", "1", "--time", "2.1", "--no-movie",
+                 "--out", str(tmp_path / "st1")]) == 0
+    assert "dt 0.35 a/U0 at St = 1" in capsys.readouterr().out
+    run = json.loads((tmp_path / "st1" / "run.json").read_text())
+    assert run["settings"]["dt"] == 0.35 and run["steps"] == 6
+    assert main(["run", "--stokes", "1", "--dt", "0.5", "--time", "2", "--no-movie",
+                 "--out", str(tmp_path / "fixed")]) == 0
+    run = json.loads((tmp_path / "fixed" / "run.json").read_text())
+    assert run["settings"]["dt"] == 0.5 and run["steps"] == 4
