@@ -225,10 +225,15 @@ def numerics_section(bench_json):
          "`benchmarks/accuracy_runs.py`: seeds × 1000 a/U0 after a 400 a/U0 transient, each "
          "value the mean over seeds with the larger of the blocking and seed-scatter "
          "errors).\n"]
+    # at the corners: the step the full grid ran with (0.5 at every St) and the preset's
+    # present rule (0.35 below St = 10); bench_throughput.md has the other steps
+    corners = {k: v for k, v in (d.get("corners") or {}).items()
+               if k in ("fast", "fast:timestep=0.5") and v.get("rows")}
     for title, block in (("Lubrication range against the fast preset's 4 a, "
                           "u∞ = 0.3, St = 10", d.get("lubrication") or {}),
-                         ("Fast preset against the paper preset at the grid's corners",
-                          d.get("corners") or {})):
+                         ("Fast preset against the paper preset at the grid's corners "
+                          "(`fast:timestep=0.5`: the step the grid ran with; `fast`: the "
+                          "preset's step rule, 0.35 below St = 10)", corners)):
         if not block:
             L.append(f"{title}: not run.\n")
             continue
@@ -240,13 +245,20 @@ def numerics_section(bench_json):
                 L.append(f"| {name} | {r['flow']:g} | {r['stokes']:g} | {r['observable']} | "
                          f"{_num(r['value']['value'], r['value']['error'])} | "
                          f"{_num(r['base']['value'], r['base']['error'])} | "
-                         f"{100 * r['relative']:+.1f} % | {r['z']:+.2f} |")
+                         f"{_relative(r)} | {r['z']:+.2f} |")
             if res.get("chi2") is not None:
                 L.append(f"| {name}: χ² = {res['chi2']:.3g} for {res['n']} differences "
                          f"(p = {res['p_value']:.3g}), largest |z| {res['max_abs_z']:.2f} "
                          "| | | | | | | |")
         L.append("")
     return L
+
+
+def _relative(row):
+    # a bed at rest in both settings: Ē, V_H, D_x are round-off, their ratio says nothing
+    if row.get("rest"):
+        return "at rest in both"
+    return f"{100 * row['relative']:+.1f} %"
 
 
 def collision_health_section(table):

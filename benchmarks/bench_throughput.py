@@ -21,6 +21,11 @@
 3. **The lubrication range** (``lub3``, ``lub5``, ``lub6``: the fast preset at 3, 5, 6 a
    against its own 4 a) measured the same way at (0.3, 10): part of the model, not a
    numerical knob (the two-body remainder decays like r^-4).
+4. **Outside the three points:** the grid's corners (u_inf = 0.05, 0.8 with St = 0.1,
+   100; issue 14's spot check) and St = 0.1 at u_inf = 0.3, for every setting run there
+   (the fast preset's time step depends on St: ``Preset.timestep_at``).  A point where
+   both settings leave the bed at rest (Ē < ``REST_E``) compares H̄ only; its Ē, V_H,
+   C4/C2² and D_x are round-off and are listed outside chi^2.
 
 Writes ``results/bench_throughput.{json,md,png}``.  Run:
 ``python benchmarks/bench_throughput.py [--rounds 6] [--accuracy-only]``.
@@ -54,6 +59,11 @@ LOW_STOKES = ((0.3, 0.1),)
 # error: the seed scatter is their error)
 STRUCTURE = (("bubble_rate", "bubbles per a/U0"), ("rise_velocity", "rise velocity [U0]"),
              ("bubble_area", "bubble area [a²]"), ("bubbles_per_frame", "bubbles per frame"))
+# a bed at rest (the fixed phase) has Ē and D_x of round-off, ~1e-8 U0^2 and a U0: there a
+# relative difference says nothing, and C4/C2^2 is a ratio of round-off.  A point where
+# both settings have Ē below this floor [U0^2] is compared as "at rest in both" (H̄ still
+# compared; the others listed, outside chi^2).
+REST_E = 1e-6
 STATES = {"developed": dict(flow=0.3, stokes=10.0), "settled": dict(flow=0.05, stokes=10.0)}
 ACCURACY = RESULTS / "accuracy"
 
@@ -167,6 +177,9 @@ def compare(runs, setting, base="paper", points=POINTS):
         a, b = runs.get(setting, {}).get(pt), runs.get(base, {}).get(pt)
         if not a or not b:
             continue
+        ea, eb = point_value(a, "E_mean", "E_err"), point_value(b, "E_mean", "E_err")
+        rest = (ea["value"] is not None and eb["value"] is not None
+                and max(ea["value"], eb["value"]) < REST_E)
         for key, err, label, rel in OBSERVABLES:
             va, vb = point_value(a, key, err), point_value(b, key, err)
             if va["value"] is None or vb["value"] is None:
@@ -174,6 +187,11 @@ def compare(runs, setting, base="paper", points=POINTS):
             d = va["value"] - vb["value"]
             sd = float(np.hypot(va["error"], vb["error"]))
             z = d / sd if sd > 0 else np.inf
+            if rest and key != "H_mean":
+                rows.append(dict(flow=pt[0], stokes=pt[1], observable=label, key=key,
+                                 value=va, base=vb, difference=d, relative=None, sigma=sd,
+                                 z=z, precise=True, bound=rel, rest=True))
+                continue
             z2.append(z * z)
             precise = (va["error"] <= rel * abs(va["value"])
                        and vb["error"] <= rel * abs(vb["value"]))
@@ -187,7 +205,8 @@ def compare(runs, setting, base="paper", points=POINTS):
                chi2_range=[float(stats.chi2.ppf(0.025, k)), float(stats.chi2.ppf(0.975, k))]
                if k else None,
                p_value=float(stats.chi2.sf(chi2, k)) if k else None,
-               max_abs_z=float(max(abs(r["z"]) for r in rows)) if rows else None,
+               max_abs_z=float(max((abs(r["z"]) for r in rows if not r.get("rest")),
+                                   default=0.0)) if rows else None,
                all_precise=bool(rows) and all(r["precise"] for r in rows),
                seeds=min((min(r["value"]["n"], r["base"]["n"]) for r in rows), default=0))
     out["consistent"] = bool(k) and out["max_abs_z"] <= 3 and chi2 <= out["chi2_95"]
@@ -269,9 +288,11 @@ def markdown(result):
                           "|---|---|---|---|---|---|"]
                 for r in c["rows"]:
                     flag = "" if r["precise"] else " (σ above bound)"
+                    diff = ("at rest in both (not in χ²)" if r.get("rest")
+                            else f"{100 * r['relative']:+.1f} %{flag}")
                     lines.append(f"| {r['flow']:g}, {r['stokes']:g} | {r['observable']} | "
                                  f"{_fmt(r['value'])} | {_fmt(r['base'])} | "
-                                 f"{100 * r['relative']:+.1f} %{flag} | {r['z']:+.1f} |")
+                                 f"{diff} | {r['z']:+.1f} |")
                 lines.append("")
     for s, rows in (result.get("structure") or {}).items():
         if not rows:
@@ -297,7 +318,8 @@ def figure(result):
     for s, c in result["accuracy"].items():
         if not c["rows"] or s not in dev:
             continue
-        worst = max(abs(r["relative"]) for r in c["rows"] if r["key"] in ("E_mean", "H_mean"))
+        worst = max(abs(r["relative"]) for r in c["rows"]
+                    if r["key"] in ("E_mean", "H_mean") and not r.get("rest"))
         ax[0].errorbar(dev[s]["cholesky_per_time"], 100 * worst, fmt="o", label=s)
     if "paper" in dev:
         ax[0].axvline(dev["paper"]["cholesky_per_time"], color="k", ls=":", label="paper")

@@ -172,3 +172,26 @@ def test_run_settings_list_old_and_new_knob_names_once():
          "settings.run.dt": np.array([0.5, 0.5, 0.5])}
     assert _run_settings(t) == {"dt": [0.5], "knobs.ewald_tol": [1e-5, 1e-6],
                                 "knobs.solve_rtol": [1e-6]}
+
+
+def test_numerics_section_reads_the_corners_and_marks_beds_at_rest(tmp_path):
+    import json as _json
+
+    from ase_fluidbed.report_sections import numerics_section
+
+    def row(st, obs, value, base, rest=False):
+        return dict(flow=0.05, stokes=st, observable=obs, value=dict(value=value, error=0.1),
+                    base=dict(value=base, error=0.1), relative=None if rest else
+                    (value - base) / base, z=(value - base) / 0.1414, rest=rest)
+
+    fast = dict(rows=[row(0.1, "Ē", 5e-9, 1e-9, rest=True), row(0.1, "H̄", 16.5, 15.0)],
+                chi2=1.0, n=1, p_value=0.3, max_abs_z=1.0)
+    bench = dict(lubrication={}, corners={"fast": fast, "fast:timestep=0.35": fast,
+                                          "fast:timestep=0.5": dict(rows=[])})
+    path = tmp_path / "bench_throughput.json"
+    path.write_text(_json.dumps(bench))
+    text = "\n".join(numerics_section(path))
+    assert "at rest in both" in text and "+10.0 %" in text
+    # the report shows the grid's step and the preset's rule, not every step tried
+    assert "| fast | 0.05 | 0.1 |" in text and "fast:timestep=0.35 |" not in text
+    assert "Lubrication range" in text and "not run" in text
