@@ -16,16 +16,24 @@ does to the observables.
     0.05 a/U0 with ``V`` frozen over the step (first order).  Bitwise the trajectories
     of the package's defaults before presets existed.
 ``"fast"`` (the default)
-    Time step 0.5 a/U0 with ``V`` linear over a step (second order), ``M^inf`` at
-    every solve (``ewald_tol`` 1e-5, single-precision inversion), a single-precision factor
-    refined by CG to 1e-6.  ~11x the paper preset's simulated time per second.  In
-    the statistical test of ``benchmarks/bench_throughput.py`` (Ē, H̄, V_H, C4/C2², D_x
-    at (0.3, 10), (0.3, 1) and (0.15, 10) against ``"paper"``) it is *biased at St = 1*:
-    with 9 seeds x 3000 a/U0 at (0.3, 1), Ē is +2.6 % (5.0 sigma) and C4/C2² +6.0 %
-    (2.9 sigma) from the paper preset's; the same knobs at dt 0.35 agree (Ē +0.3 %,
-    0.6 sigma) but cost 5.9 Cholesky(798) per a/U0 against 4.3.  The bias grows with
-    dt (dt 0.75: Ē +4.9 %).  Use ``timestep=0.35`` (or ``"paper"``) where St ~ 1
-    matters to better than a few per cent.
+    Time step 0.5 a/U0 at St >= 10, 0.35 at 1 <= St < 10 and 0.25 below
+    (:data:`FAST_STOKES_TIMESTEPS`, :meth:`Preset.timestep_at`), ``V`` linear over a step
+    (second order), ``M^inf`` at every solve (``ewald_tol`` 1e-5, single-precision
+    inversion), a single-precision factor refined by CG to 1e-6.  In the developed bed
+    at St = 10, ~11x the paper preset's simulated time per second (4.3 Cholesky(798) per
+    a/U0); the shorter steps cost 1.4x (0.35) and 2x (0.25) more.  Why the step depends
+    on St: in the statistical test of ``benchmarks/bench_throughput.py`` (Ē, H̄, V_H,
+    C4/C2², D_x against ``"paper"``) dt 0.5 agrees at (0.3, 10) and (0.15, 10) (Ē within
+    2.3 % and 0.5 %, < 1 sigma; dt 0.75 too), but at (0.3, 1), 9 seeds x 3000 a/U0, it
+    biases Ē by +2.6 % (5.0 sigma) and C4/C2² by +6.0 % (2.9 sigma); dt 0.35 agrees there
+    (Ē +0.3 %, 0.6 sigma; chi^2 = 3.8 for 5 differences).  At (0.3, 0.1) (one seed x
+    2000 a/U0 so far) Ē is +7.2 % (3.4 sigma) at dt 0.5, +4.9 % (2.4 sigma) at 0.35 and
+    -1.4 % (0.7 sigma) at 0.25.  The bias grows as St falls (at St = 10 the spheres'
+    inertia averages the error of ``V`` over a step; at small St they follow it), so
+    between measured St the step is the one that passed at the smaller St.  Known
+    limit: in one settled bed at u_inf = 0.05, St = 0.1 (``paper_bed(1)``), which the
+    paper preset keeps at rest (Ē 5e-7), the fast knobs leave a slow motion (Ē 1.3e-3,
+    1.0e-3, 1.5e-4 at dt 0.5, 0.35, 0.25).
 ``"reference"``
     A tight setting for validation: Ewald tolerance 1e-8, ``M^inf`` every solve,
     time step 0.01 a/U0 with the second-order integrator.
@@ -142,7 +150,7 @@ def _knobs(knobs):
 
 _PAPER_MODEL = dict(lub_cutoff=4.0, min_gap=1e-6)
 #: The fast preset's time step against St (module docstring: the measurements behind it).
-FAST_STOKES_TIMESTEPS = ((10.0, 0.5), (0.0, 0.35))
+FAST_STOKES_TIMESTEPS = ((10.0, 0.5), (1.0, 0.35), (0.0, 0.25))
 
 PRESETS = MappingProxyType({
     "paper": _preset("paper", 0.05, "frozen", ewald_tol=1e-6, far_field_refresh=0.0,

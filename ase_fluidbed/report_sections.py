@@ -226,14 +226,14 @@ def numerics_section(bench_json):
          "value the mean over seeds with the larger of the blocking and seed-scatter "
          "errors).\n"]
     # at the corners: the step the full grid ran with (0.5 at every St) and the preset's
-    # present rule (0.35 below St = 10); bench_throughput.md has the other steps
+    # present rule (0.35 at 1 <= St < 10, 0.25 below); bench_throughput.md has the others
     corners = {k: v for k, v in (d.get("corners") or {}).items()
                if k in ("fast", "fast:timestep=0.5") and v.get("rows")}
     for title, block in (("Lubrication range against the fast preset's 4 a, "
                           "u∞ = 0.3, St = 10", d.get("lubrication") or {}),
                          ("Fast preset against the paper preset at the grid's corners "
                           "(`fast:timestep=0.5`: the step the grid ran with; `fast`: the "
-                          "preset's step rule, 0.35 below St = 10)", corners)):
+                          "preset's step rule, 0.25 a/U0 at St < 1)", corners)):
         if not block:
             L.append(f"{title}: not run.\n")
             continue

@@ -12,7 +12,7 @@ summary exists with the same settings is skipped, so the script resumes after an
 
 A setting's time step is the preset's at the case's St (the fast preset's depends on
 St); ``--adopt`` gives a setting the stored cases of other names that are the same
-simulation (after the fast preset took 0.35 below St = 10, ``fast`` at St = 1 *is*
+simulation (after the fast preset took 0.35 at 1 <= St < 10, ``fast`` at St = 1 *is*
 ``fast:timestep=0.35``; its old dt-0.5 cases move to ``fast:timestep=0.5``).
 
 A setting is a name of the preset registry (:data:`ase_fluidbed.presets.PRESETS`),

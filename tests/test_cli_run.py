@@ -54,7 +54,7 @@ def test_movie_frames_share_axes_and_sizes(run_dir):
 def test_main_job_takes_the_presets_step_at_its_st(tmp_path, capsys):
     import json
 
-    # the fast preset's step depends on St (0.35 below St = 10); --dt fixes one
+    # the fast preset's step depends on St (0.35 at 1 <= St < 10); --dt fixes one
     assert main(["run", "--stokes", "1", "--time", "2.1", "--no-movie",
                  "--out", str(tmp_path / "st1")]) == 0
     assert "dt 0.35 a/U0 at St = 1" in capsys.readouterr().out

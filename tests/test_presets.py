@@ -73,9 +73,9 @@ def test_dynamics_takes_time_step_and_integrator_from_the_preset():
     atoms.calc = StokesianCalculator()
     dyn = EffectiveStokesDynamics(atoms, stokes=10.0)
     assert dyn.dt == PRESETS["fast"].timestep == 0.5 and dyn.integrator == "linear"
-    # below St = 10 the fast preset takes the step its accuracy runs passed at (St = 1, 0.1)
+    # below St = 10 the fast preset takes the steps its accuracy runs passed at St = 1, 0.1
     assert EffectiveStokesDynamics(atoms, stokes=1.0).dt == 0.35
-    assert EffectiveStokesDynamics(atoms, stokes=0.0).dt == 0.35
+    assert EffectiveStokesDynamics(atoms, stokes=0.0).dt == 0.25
     dyn = EffectiveStokesDynamics(atoms, timestep=0.1, stokes=1.0, integrator="frozen")
     assert dyn.dt == 0.1 and dyn.integrator == "frozen"
     assert dyn.todict()["integrator"] == "frozen"
@@ -222,9 +222,10 @@ def test_calculator_old_names_give_identical_velocities():
 
 def test_fast_time_step_is_a_rule_of_st_that_an_explicit_step_replaces():
     fast, paper = PRESETS["fast"], PRESETS["paper"]
-    # St >= 10: 0.5 a/U0; below: 0.35 (the bias of 0.5 at St = 1 is measured, module doc)
-    assert [fast.timestep_at(st) for st in (100, 10, 9.99, 5, 1, 0.1, 0)] == \
-        [0.5, 0.5, 0.35, 0.35, 0.35, 0.35, 0.35]
+    # St >= 10: 0.5 a/U0; 1 <= St < 10: 0.35; below: 0.25 (the biases of the longer steps
+    # at St = 1 and 0.1 are measured, module docstring)
+    assert [fast.timestep_at(st) for st in (100, 10, 9.99, 5, 1, 0.99, 0.1, 0)] == \
+        [0.5, 0.5, 0.35, 0.35, 0.35, 0.25, 0.25, 0.25]
     assert {paper.timestep_at(st) for st in (0, 1, 100)} == {0.05}
     with pytest.raises(ValueError, match="St"):
         fast.timestep_at(-1.0)
@@ -238,13 +239,14 @@ def test_fast_time_step_is_a_rule_of_st_that_an_explicit_step_replaces():
         fast.stokes_timesteps
     assert resolve_preset(fixed).stokes_timesteps == ()
     rec = fast.todict()
-    assert rec["stokes_timesteps"] == [[10.0, 0.5], [0.0, 0.35]] and rec["timestep"] == 0.5
+    assert rec["stokes_timesteps"] == [[10.0, 0.5], [1.0, 0.35], [0.0, 0.25]]
+    assert rec["timestep"] == 0.5
 
 
 def test_calculator_carries_the_rule_until_a_step_is_given():
     atoms = small_bed()
     calc = StokesianCalculator(flow=0.3)
-    assert calc.parameters["stokes_timesteps"] == [[10.0, 0.5], [0.0, 0.35]]
+    assert calc.parameters["stokes_timesteps"] == [[10.0, 0.5], [1.0, 0.35], [0.0, 0.25]]
     calc.set(ewald_tol=1e-6)  # another knob keeps the rule
     assert calc.preset.stokes_timesteps == PRESETS["fast"].stokes_timesteps
     atoms.calc = calc
@@ -262,4 +264,4 @@ def test_calculator_carries_the_rule_until_a_step_is_given():
     with pytest.raises(ValueError, match="not the rule of preset"):
         StokesianCalculator(stokes_timesteps=[[0.0, 0.1]])
     with pytest.raises(ValueError, match="not the rule of preset"):
-        StokesianCalculator(preset="paper", stokes_timesteps=[[10.0, 0.5], [0.0, 0.35]])
+        StokesianCalculator(preset="paper", stokes_timesteps=[[10.0, 0.5], [0.0, 0.25]])
