@@ -26,9 +26,9 @@ does to the observables.
     C4/C2², D_x against ``"paper"``) dt 0.5 agrees at (0.3, 10) and (0.15, 10) (Ē within
     2.3 % and 0.5 %, < 1 sigma; dt 0.75 too), but at (0.3, 1), 9 seeds x 3000 a/U0, it
     biases Ē by +2.6 % (5.0 sigma) and C4/C2² by +6.0 % (2.9 sigma); dt 0.35 agrees there
-    (Ē +0.3 %, 0.6 sigma; chi^2 = 3.8 for 5 differences).  At (0.3, 0.1) (one seed x
-    2000 a/U0 so far) Ē is +7.2 % (3.4 sigma) at dt 0.5, +4.9 % (2.4 sigma) at 0.35 and
-    -1.4 % (0.7 sigma) at 0.25.  The bias grows as St falls (at St = 10 the spheres'
+    (Ē +0.3 %, 0.6 sigma; chi^2 = 3.8 for 5 differences).  At (0.3, 0.1) (2 seeds x
+    2000 a/U0) Ē is +8.8 % (5.9 sigma) at dt 0.5, +5.0 % (3.3 sigma) at 0.35 and +0.8 %
+    (0.4 sigma) at 0.25.  The bias grows as St falls (at St = 10 the spheres'
     inertia averages the error of ``V`` over a step; at small St they follow it), so
     between measured St the step is the one that passed at the smaller St.  Known
     limit: in one settled bed at u_inf = 0.05, St = 0.1 (``paper_bed(1)``), which the
