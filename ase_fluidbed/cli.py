@@ -179,8 +179,8 @@ def _cmd_sweep(args):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)
     preset, extra = _resolved(args)
-    # a step given with --dt holds at every point; else each point takes the preset's at its St
-    run["dt"] = preset.timestep if "timestep" in preset.overrides else preset.timestep_at
+    # each point takes the preset's step at its St (a step given with --dt: at every St)
+    run["dt"] = preset.timestep_at
     seeds = args.seeds or [0]
     if args.flows or args.stokes_values:
         points = grid(args.flows or PAPER_FLOWS, args.stokes_values or PAPER_STOKES, seeds)

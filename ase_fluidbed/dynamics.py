@@ -18,7 +18,7 @@ from .aliases import STEP_ALIASES, accepts_aliases
 from .observables import kinetic_energy, mean_height
 from .collisions import advance_with_collisions, as_load_direction
 from .integrators import limited_slope, linear_drive_weights
-from .presets import INTEGRATORS
+from .presets import INTEGRATORS, timestep_at
 from .spheres import fixed_mask, periodic_lengths
 
 
@@ -164,9 +164,8 @@ class EffectiveStokesDynamics(MolecularDynamics):
             timestep = params.get("timestep")
             if timestep is None:
                 raise TypeError("timestep= is needed: the calculator has no preset time step")
-            rule = params.get("stokes_timesteps") or ()
-            if rule and np.isfinite(stokes) and stokes >= 0:
-                timestep = next(dt for st_min, dt in rule if stokes >= st_min)
+            if np.isfinite(stokes) and stokes >= 0:  # else refused by the caller
+                timestep = timestep_at(params.get("stokes_timesteps") or (), timestep, stokes)
         if integrator is None:
             integrator = params.get("integrator", "frozen")
         return timestep, integrator

@@ -110,13 +110,7 @@ class Preset:
 
     def timestep_at(self, stokes):
         """The time step [a/U0] of a run at Stokes number ``stokes`` (>= 0)."""
-        stokes = float(stokes)
-        if not stokes >= 0:
-            raise ValueError(f"stokes (St) must be >= 0, got {stokes!r}")
-        for st_min, dt in self.stokes_timesteps:
-            if stokes >= st_min:
-                return dt
-        return self.timestep
+        return timestep_at(self.stokes_timesteps, self.timestep, stokes)
 
     def calculator_knobs(self):
         """The calculator knobs as a plain dict (a copy)."""
@@ -133,6 +127,22 @@ class Preset:
         return dict(preset=self.name, **self.calculator_knobs(), timestep=self.timestep,
                     stokes_timesteps=[list(p) for p in self.stokes_timesteps],
                     integrator=self.integrator, overrides=list(self.overrides))
+
+
+def timestep_at(rule, timestep, stokes):
+    """The time step [a/U0] at Stokes number ``stokes`` (>= 0) of a rule of St.
+
+    ``rule``: ``(St_min, dt)`` pairs, ``St_min`` decreasing to 0 (a preset's
+    ``stokes_timesteps``, or its record in a calculator's parameters); the first pair with
+    ``stokes >= St_min`` gives the step.  An empty rule: ``timestep`` at every St.
+    """
+    stokes = float(stokes)
+    if not stokes >= 0:
+        raise ValueError(f"stokes (St) must be >= 0, got {stokes!r}")
+    for st_min, dt in rule:
+        if stokes >= st_min:
+            return float(dt)
+    return float(timestep)
 
 
 def _preset(name, timestep, integrator, stokes_timesteps=(), **knobs):
@@ -166,9 +176,6 @@ PRESETS = MappingProxyType({
 })
 
 
-_RULE = object()  # resolve_preset(<Preset>): keep the preset's St rule of the time step
-
-
 @accepts_aliases(KNOB_NAME_ALIASES, "resolve_preset")
 def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **overrides):
     """The registry's preset ``name`` with ``overrides`` applied.
@@ -198,9 +205,10 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
         An old knob name given with its new one.
     """
     if isinstance(name, Preset):  # a resolved preset: its values are the base
-        if timestep is None and name.stokes_timesteps:  # its own rule, not a fixed step
-            timestep = _RULE
-        return resolve_preset(name.name, timestep=name.timestep if timestep is None else timestep,
+        # a preset with a rule has the registry's (rules are not overridable): keep it
+        if timestep is None and not name.stokes_timesteps:
+            timestep = name.timestep
+        return resolve_preset(name.name, timestep=timestep,
                               integrator=name.integrator if integrator is None else integrator,
                               **{**dict(name.knobs), **overrides})
     if name not in PRESETS:
@@ -216,9 +224,7 @@ def resolve_preset(name=DEFAULT_PRESET, *, timestep=None, integrator=None, **ove
         # no far-field matrix exists there: the preset's far-field knobs cannot apply
         knobs.update(far_field_refresh=0.0, far_field_precision="double")
     knobs.update(given)
-    if timestep is _RULE:
-        timestep = None
-    elif timestep is not None:  # a step given explicitly holds at every St
+    if timestep is not None:  # a step given explicitly holds at every St
         base = replace(base, stokes_timesteps=())
     ts = base.timestep if timestep is None else float(timestep)
     if not ts > 0 or ts != ts or ts == float("inf"):

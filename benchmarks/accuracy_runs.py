@@ -131,10 +131,16 @@ def adopt(name):
 
 def _settings(name, case):
     """The case settings ``run_case`` records for ``name`` at ``case``'s point and windows."""
-    knobs, dt, integrator = resolve(name, case["stokes"])
-    return dict(setting=name, knobs=knobs, dt=dt, integrator=integrator, flow=case["flow"],
-                stokes=case["stokes"], seed=case["seed"], total_time=case["total_time"],
-                t_start=case["t_start"], sample_interval=case["sample_interval"])
+    return case_settings(name, case["flow"], case["stokes"], case["seed"], case["total_time"],
+                         case["t_start"], case["sample_interval"])
+
+
+def case_settings(name, flow, stokes, seed, total, t_start, sample):
+    """What a case of setting ``name`` records (and is compared by, :func:`same_case`)."""
+    knobs, dt, integrator = resolve(name, stokes)
+    return dict(setting=name, knobs=knobs, dt=dt, integrator=integrator, flow=flow,
+                stokes=stokes, seed=seed, total_time=total, t_start=t_start,
+                sample_interval=sample)
 
 
 def diffusion_x(traj, t_start, t_end, n_blocks=5):
@@ -170,10 +176,8 @@ def run_case(name, flow, stokes, seed, total=TOTAL, t_start=T_START, sample=SAMP
     from ase_fluidbed.analysis.summary import summarize_run
     from ase_fluidbed.runner import simulate_point
 
-    knobs, dt, integrator = resolve(name, stokes)
-    settings = dict(setting=name, knobs=knobs, dt=dt, integrator=integrator, flow=flow,
-                    stokes=stokes, seed=seed, total_time=total, t_start=t_start,
-                    sample_interval=sample)
+    settings = case_settings(name, flow, stokes, seed, total, t_start, sample)
+    knobs, dt, integrator = settings["knobs"], settings["dt"], settings["integrator"]
     out = OUT_ROOT / folder(name) / f"{case_name(flow, stokes, seed)}.json"
     if out.exists() and same_case(json.loads(out.read_text()).get("case"), settings):
         return None

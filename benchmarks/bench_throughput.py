@@ -359,9 +359,8 @@ def main(argv=None):
     path = RESULTS / "bench_throughput.json"
     old = json.loads(path.read_text()) if path.exists() else {}
     table, lub = accuracy(runs)
-    others = [s for s in runs if s != "paper" and not s.startswith("lub")]
-    corners = {s: compare(runs, s, points=CORNERS) for s in others}
-    low = {s: compare(runs, s, points=LOW_STOKES) for s in others}
+    corners = {s: compare(runs, s, points=CORNERS) for s in table}
+    low = {s: compare(runs, s, points=LOW_STOKES) for s in table}
     result = dict(old, accuracy=table, lubrication=lub, corners=corners, low_stokes=low,
                   structure={s: structure(runs, s) for s in table})
     if not args.accuracy_only:
