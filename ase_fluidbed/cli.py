@@ -78,7 +78,9 @@ def _add_model_arguments(p, point=True):
     s.add_argument("--scene", default="paper_bed",
                    help="scene name; 'paper_bed' = 256 mobile + 10 fixed spheres, cell "
                         "(34, 2, 100), settled at u_inf = 0 (paper Sec. II); "
-                        "'tall_paper_bed' = the same in a cell (34, 2, 200)")
+                        "'tall_paper_bed' = the same in a cell (34, 2, 200); "
+                        "'wide_paper_bed_x2' (x4, x8) = 2 (4, 8) times as wide, with as "
+                        "many spheres per width")
     if point:
         s.add_argument("--seed", type=int, default=0, help="seed of the initial bed (default 0)")
 
@@ -238,7 +240,12 @@ def _cmd_report(args):
     if numerics is None:
         default = Path("benchmarks") / "results" / "bench_throughput.json"
         numerics = default if default.exists() else None
-    print(write_report(args.results, figures=not args.no_figures, numerics=numerics))
+    tall = args.tall_cell
+    if tall is None:
+        default = Path(args.results).parent / "tall_cell"
+        tall = default if (default / "summary.csv").exists() else None
+    print(write_report(args.results, figures=not args.no_figures, numerics=numerics,
+                       tall_cell=tall))
     return 0
 
 
@@ -554,6 +561,10 @@ def build_parser():
                     help="bench_throughput.json to quote (lubrication range, fast vs paper "
                          "at the corners); default benchmarks/results/bench_throughput.json "
                          "when it exists")
+    rp.add_argument("--tall-cell", default=None,
+                    help="sweep folder of grid points run in a taller cell, compared and "
+                         "refitted (default: tall_cell next to the results folder, when it "
+                         "exists)")
     rp.set_defaults(func=_cmd_report)
     vw = sub.add_parser("view", help="open a run in ase gui, looking at the bed's x-z plane",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)

@@ -118,7 +118,7 @@ def write_fits(results_dir, fits):
 
 
 def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
-                 energy_method="fluidized", figures=True, numerics=None):
+                 energy_method="fluidized", figures=True, numerics=None, tall_cell=None):
     """Fit, plot and write ``report.md`` for a sweep folder.
 
     Parameters
@@ -136,6 +136,10 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     numerics : str or os.PathLike, optional
         ``bench_throughput.json`` whose lubrication-range and corner comparisons the
         report quotes (default: none).
+    tall_cell : str or os.PathLike, optional
+        Sweep folder of some of the grid's points run in a taller cell (its
+        ``summary.csv``; ``results/tall_cell``): compared point by point, and eq. (6)
+        refitted with them (:func:`~ase_fluidbed.report_sections.cell_height_section`).
 
     Phases are those of the grid (:func:`ase_fluidbed.report_sections.classify_table`):
     ``summary.csv`` gets them in its ``phase`` column (the per-run criterion moves to
@@ -148,7 +152,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     """
     from . import __version__
 
-    from .report_sections import (claims, claims_section, classify_table,
+    from .report_sections import (cell_height_section, claims, claims_section, classify_table,
                                   collision_health_section, epsilon_window_scan,
                                   epsilon_window_section, numerics_section, phase_section,
                                   phases_record)
@@ -243,6 +247,8 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
 
     L += diffusion_convergence_section(rd / "points", t)
     L += epsilon_window_section(eps_scan, (PAPER["epsilon"]["value"], PAPER["epsilon"]["error"]))
+    if tall_cell is not None and (Path(tall_cell) / "summary.csv").exists():
+        L += cell_height_section(agg, read_table(Path(tall_cell) / "summary.csv"))
     if numerics is not None:
         L += numerics_section(numerics)
     if figs:

@@ -449,3 +449,87 @@ def epsilon_window_section(scan, paper=(0.113, 0.017)):
     L.append(f"\nThe paper's ε = {paper[0]:g} ± {paper[1]:g} is met (within 2 combined σ) "
              f"by the vector estimator {where('x+z')}, and by D_x {where('x')}.\n")
     return L
+
+
+def _fit_line(flow, e_mean, e_err, phase):
+    from .analysis.fits import fit_energy_flow
+
+    r = fit_energy_flow(flow, e_mean, e_err, phase)
+    if not r.ok:
+        return None
+    return dict(A_E=(r.params["A_E"], r.errors["A_E"]), u_c=(r.params["u_c"], r.errors["u_c"]),
+                chi2_dof=r.chi2 / r.dof if r.dof else None, n=r.n_points)
+
+
+def cell_height_section(agg, tall_table, *, cell="(34, 2, 200)"):
+    """The grid's points against the same points run in a taller cell, and eq. (6) refitted.
+
+    In the paper's cell (L_z = 100 a, periodic in z) a bed expanded by a large u_inf reaches
+    the underside of the distributor's periodic image and may pack against it; a taller cell
+    tells what the bed does with room above (``results/tall_cell``).  For every point of
+    ``tall_table`` (a per-run summary table, seeds aggregated here as in the grid) this
+    gives Ē and H̄ in both cells and their σ-distance, then the Ē(u_inf) line of eq. (6) at
+    that St fitted once on the grid and once with the tall cell's values in place of the
+    grid's at the points both have.
+
+    Parameters
+    ----------
+    agg : dict of str -> ndarray
+        The grid's seed-aggregated points (:func:`~ase_fluidbed.analysis.aggregate_points`).
+    tall_table : dict of str -> array_like
+        Per-run summary table of the taller cell's runs.
+    cell : str
+        The taller cell, for the heading.
+
+    Returns
+    -------
+    list of str
+        Markdown lines (none when no point is shared).
+    """
+    tall = aggregate_points(tall_table)
+    grid_at = {_key(u, s): i for i, (u, s) in enumerate(zip(agg["flow"], agg["stokes"]))}
+    shared = [(i, grid_at[_key(u, s)]) for i, (u, s) in enumerate(zip(tall["flow"], tall["stokes"]))
+              if _key(u, s) in grid_at]
+    if not shared:
+        return []
+    L = [f"## Room above the bed: the paper's cell against a cell {cell}\n",
+         "The cell is periodic in z, so a bed expanded to L_z = 100 a meets the underside of "
+         "the distributor's periodic image. The same points run in a taller cell "
+         "(`results/tall_cell`; seeds aggregated as in the grid):\n",
+         "| u∞ | St | seeds (grid, tall) | Ē grid | Ē tall | σ | H̄ grid [a] | H̄ tall [a] | σ |",
+         "|---|---|---|---|---|---|---|---|---|"]
+
+    def z(a, ea, b, eb):
+        s = math.hypot(ea, eb)
+        return f"{(b - a) / s:+.1f}" if s > 0 else "—"
+
+    for i, j in shared:
+        cells = []
+        for k, ek in (("E_mean", "E_err"), ("H_mean", "H_err")):
+            a, ea, b, eb = (float(agg[k][j]), float(agg[ek][j]), float(tall[k][i]),
+                            float(tall[ek][i]))
+            cells += [_num(a, ea), _num(b, eb), z(a, ea, b, eb)]
+        L.append(f"| {float(tall['flow'][i]):g} | {float(tall['stokes'][i]):g} | "
+                 f"{int(agg['n_seeds'][j])}, {int(tall['n_seeds'][i])} | " + " | ".join(cells)
+                 + " |")
+    L.append("")
+    for st in sorted({float(tall["stokes"][i]) for i, _ in shared}):
+        on = np.isclose(np.asarray(agg["stokes"], float), st)
+        flow = np.asarray(agg["flow"], float)[on]
+        e, ee = (np.asarray(agg[k], float)[on].copy() for k in ("E_mean", "E_err"))
+        phase = np.asarray(agg["phase"], object)[on]
+        before = _fit_line(flow, e, ee, phase)
+        for i, _ in shared:
+            if np.isclose(float(tall["stokes"][i]), st):
+                m = np.isclose(flow, float(tall["flow"][i]))
+                e[m], ee[m] = float(tall["E_mean"][i]), float(tall["E_err"][i])
+        after = _fit_line(flow, e, ee, phase)
+        for name, f in (("the grid alone", before), ("the tall cell's points in", after)):
+            if f is None:
+                L.append(f"- Eq. (6) at St = {st:g}, {name}: no fit.")
+                continue
+            L.append(f"- Eq. (6) at St = {st:g}, {name}: A_E = {_num(*f['A_E'])} U0, "
+                     f"u_c = {_num(*f['u_c'])} U0, χ²/dof = {_num(f['chi2_dof'])} "
+                     f"({f['n']} points).")
+    L.append("")
+    return L

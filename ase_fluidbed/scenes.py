@@ -336,7 +336,46 @@ def tall_paper_bed(seed=0, **kwargs):
     return bed(PAPER_N_MOBILE, PAPER_N_FIXED, cell, planar=True, seed=seed, **kwargs)
 
 
-SCENES = {"paper_bed": paper_bed, "tall_paper_bed": tall_paper_bed}
+WIDE_SETTLE = {"preset": "fast", "timestep": 0.25}
+
+
+def wide_paper_bed(width=2, seed=0, **kwargs):
+    """The paper's scene ``width`` times as wide: ``256 width`` mobile + ``10 width`` fixed
+    spheres, cell ``(34 width, 2, 100)``, planar, settled.
+
+    Same sphere density, bed height and distributor spacing (3.4 a) as :func:`paper_bed`,
+    for finite-size studies along x (issue 17: L_x = 34, 68, 136, ...).  Wide beds are
+    settled with the fast preset at dt 0.25 (:data:`WIDE_SETTLE`) rather than the paper
+    preset at dt 0.05: at N >~ 500 the strict model's 4000 settling steps cost hours, and
+    the settled start is forgotten within the transient that every run discards.
+
+    Parameters
+    ----------
+    width : int
+        Multiple of the paper's width 34 a (``>= 1``).
+    seed : int
+        Seed of the initial lattice jitter (built and cached on first use).
+    **kwargs
+        Passed to :func:`bed` (they replace :data:`WIDE_SETTLE` where they overlap).
+    """
+    width = int(width)
+    if width < 1:
+        raise ValueError(f"width must be an integer >= 1, got {width}")
+    cell = (width * PAPER_CELL[0], PAPER_CELL[1], PAPER_CELL[2])
+    return bed(width * PAPER_N_MOBILE, width * PAPER_N_FIXED, cell, planar=True, seed=seed,
+               **{**WIDE_SETTLE, **kwargs})
+
+
+def _wide(width):
+    def scene(seed=0, **kwargs):
+        return wide_paper_bed(width, seed=seed, **kwargs)
+    scene.__name__ = f"wide_paper_bed_x{width}"
+    scene.__doc__ = f"{wide_paper_bed.__name__} with width {width}: cell ({34 * width}, 2, 100)."
+    return scene
+
+
+SCENES = {"paper_bed": paper_bed, "tall_paper_bed": tall_paper_bed,
+          **{f"wide_paper_bed_x{w}": _wide(w) for w in (2, 4, 8)}}
 
 
 def get_scene(name, **kwargs):

@@ -27,8 +27,16 @@ collisions: the smallest N where it beats ``step_direct_s`` is
 ``hydro.dense_limits.MATRIX_FREE_CROSSOVER`` (in unknowns).  For ``--pme-sizes`` only the
 products and the matrix-free solves are timed (no dense matrix).
 
+Whole steps (``--full-steps``, ``--planar-full-steps``; issue 17's targets): one
+``EffectiveStokesDynamics`` step of the fast preset at u = 0.3, St = 10, dt 0.5 (far field,
+lubrication, collisions, bookkeeping), each size in its own process on one thread (its
+peak memory is reported), matrix-free and, up to ``--dense-max`` unknowns, the dense
+``"mixed"`` path: where the two cross is ``MATRIX_FREE_CROSSOVER``.
+
 Run: ``python benchmarks/bench_scaling.py [--sizes 266 1000 2000 4000] [--matrix-free]``
-(on a quiet machine: ``--sizes 266 1000 2000 4000 --pme-sizes 8000 16000 --matrix-free``).
+(on a quiet machine: ``--sizes 266 1000 2000 4000 --pme-sizes 8000 16000 --matrix-free``;
+whole steps: ``--only-full-steps --full-steps 1000 2000 4000 10000 16000
+--planar-full-steps 1024 2048 4096``).
 Saves ``results/bench_scaling.json`` and ``results/bench_scaling.png``.
 """
 from __future__ import annotations
@@ -188,7 +196,119 @@ def time_parts(pos, cell, fixed, chol, tol=1e-6, repeat=3, matrix_free=False):
     return out
 
 
+ONE_THREAD = {"ASE_FLUIDBED_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+
+
+def full_step_atoms(n, planar):
+    """The bed of a timed full step: 3D ``random_bed(n)`` (phi = 0.3, lowest 4 % fixed), or
+    planar the paper's bed widened to ``n`` mobile spheres (``scenes.wide_paper_bed``,
+    ``n / 256`` times as wide, unsettled: 4096 mobile + 160 fixed in (544, 2, 100))."""
+    from ase_fluidbed.scenes import PAPER_N_MOBILE, wide_paper_bed
+    from ase_fluidbed.spheres import make_spheres
+
+    if planar:
+        if n % PAPER_N_MOBILE:
+            raise ValueError(f"planar full steps take multiples of {PAPER_N_MOBILE} mobile "
+                             f"spheres, got {n}")
+        return wide_paper_bed(n // PAPER_N_MOBILE, settled=False, cache=False)
+    pos, cell, fixed = random_bed(n)
+    return make_spheres(pos, cell, fixed=fixed, velocities=np.zeros_like(pos))
+
+
+def time_full_steps(n, planar, linear_solver, steps=4, dt=0.5, stokes=10.0):
+    """Seconds of whole time steps of ``EffectiveStokesDynamics`` (fast preset, u = 0.3).
+
+    The first step pays the set-up (operator, pair lists, symbolic factorization) and two
+    solves; the later ones one solve each (the refresh after the step) plus the collision
+    step, as in a run.  Returns the first step, the median of the others and their parts.
+    """
+    import resource
+
+    from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
+
+    atoms = full_step_atoms(n, planar)
+    atoms.calc = StokesianCalculator(flow=0.3, preset="fast", linear_solver=linear_solver,
+                                     matrix_free_above=None)
+    dyn = EffectiveStokesDynamics(atoms, stokes=stokes, timestep=dt)
+    walls, parts = [], []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        dyn.run(1)
+        walls.append(time.perf_counter() - t0)
+        parts.append({k: dyn.last_step[k] for k in ("seconds_hydro", "seconds_collisions",
+                                                   "collisions")})
+    later = parts[1:] or parts
+    solver = atoms.calc.solver
+    return dict(n=n, planar=planar, n_total=len(atoms), linear_solver=linear_solver, dt=dt,
+                steps=steps, first_step_s=walls[0],
+                step_s=float(np.median(walls[1:] or walls)),
+                hydro_s=float(np.median([p["seconds_hydro"] for p in later])),
+                collisions_s=float(np.median([p["seconds_collisions"] for p in later])),
+                collisions=int(sum(p["collisions"] for p in parts)),
+                iterations_per_solve=(solver.cg_iterations / max(1, solver.solves)
+                                      if linear_solver == "matrix_free" else None),
+                max_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20)
+
+
+def full_step_row(n, planar, linear_solver, steps, timeout):
+    """:func:`time_full_steps` in a fresh one-thread process (its peak memory is its own)."""
+    import json
+    import os
+    import subprocess
+
+    cmd = [sys.executable, __file__, "--one-full-step", str(n), str(int(planar)),
+           linear_solver, str(steps)]
+    try:
+        out = subprocess.run(cmd, env={**os.environ, **ONE_THREAD}, capture_output=True,
+                             text=True, timeout=timeout, check=True)
+    except subprocess.TimeoutExpired:
+        return dict(n=n, planar=planar, linear_solver=linear_solver,
+                    error=f"over {timeout:g} s")
+    except subprocess.CalledProcessError as exc:
+        return dict(n=n, planar=planar, linear_solver=linear_solver,
+                    error=exc.stderr.strip().splitlines()[-1] if exc.stderr else "failed")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
+    """Whole steps against N, matrix-free and (up to ``dense_max`` unknowns) dense."""
+    rows = []
+    for planar, ns in ((False, sizes), (True, planar_sizes)):
+        for n in ns:
+            nc = 2 if planar else 3
+            solvers = ["matrix_free"] + (["mixed"] if nc * n <= dense_max else [])
+            for solver in solvers:
+                r = full_step_row(n, planar, solver, steps, timeout)
+                if "error" not in r:
+                    r["step_per_cholesky"] = r["step_s"] / chol
+                rows.append(r)
+                text = r.get("error") or (
+                    f"step {r['step_s']:.3g} s = {r['step_per_cholesky']:.3g} Cholesky "
+                    f"(hydro {r['hydro_s']:.3g}, collisions {r['collisions_s']:.3g}; first "
+                    f"{r['first_step_s']:.3g} s), {r['max_rss_gib']:.2f} GiB"
+                    + (f", {r['iterations_per_solve']:.1f} GMRES its/solve"
+                       if r["iterations_per_solve"] is not None else ""))
+                print(f"full step, {'planar' if planar else '3D'} N = {n}, {solver}: {text}",
+                      flush=True)
+    mf = [r for r in rows if r["linear_solver"] == "matrix_free" and not r["planar"]
+          and "error" not in r]
+    growth = None
+    if len(mf) >= 2:
+        a, b = mf[0], mf[-1]
+        growth = float(np.log(b["step_s"] / a["step_s"]) / np.log(b["n"] / a["n"]))
+        print(f"matrix-free full step grows like N^{growth:.2f} from N = {a['n']} to {b['n']}")
+    return dict(rows=rows, growth_exponent=growth,
+                growth_range=[mf[0]["n"], mf[-1]["n"]] if growth is not None else None)
+
+
 def main():
+    if len(sys.argv) > 1 and sys.argv[1] == "--one-full-step":  # the child of full_step_row
+        import json
+
+        n, planar, solver, steps = sys.argv[2:6]
+        print(json.dumps(time_full_steps(int(n), bool(int(planar)), solver, int(steps))))
+        return
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[266, 1000, 2000, 4000])
@@ -196,9 +316,33 @@ def main():
                     help="sizes timed with the matrix-free far field only (no dense matrix)")
     ap.add_argument("--matrix-free", action="store_true",
                     help="also time one full matrix-free solve at every size")
+    ap.add_argument("--full-steps", type=int, nargs="*", default=[],
+                    help="3D sizes of whole time steps (one thread, own process each)")
+    ap.add_argument("--planar-full-steps", type=int, nargs="*", default=[],
+                    help="mobile spheres of planar wide beds timed the same way (x 256)")
+    ap.add_argument("--dense-max", type=int, default=6000,
+                    help="unknowns up to which the full steps are also timed densely")
+    ap.add_argument("--steps", type=int, default=4, help="whole steps per size")
+    ap.add_argument("--step-timeout", type=float, default=1200.0)
+    ap.add_argument("--only-full-steps", action="store_true",
+                    help="skip the parts and the products (keep their stored results)")
     args = ap.parse_args()
     chol = cholesky_unit()
     print(f"one 798x798 Cholesky: {chol * 1e3:.2f} ms (median)")
+    full = None
+    if args.full_steps or args.planar_full_steps:
+        full = full_steps_section(args.full_steps, args.planar_full_steps, args.dense_max,
+                                  args.steps, args.step_timeout, chol)
+    if args.only_full_steps:
+        import json
+
+        from _common import RESULTS
+
+        path = RESULTS / "bench_scaling.json"
+        payload = json.loads(path.read_text()) if path.exists() else {}
+        payload["full_steps"] = dict(machine=machine(), cholesky_798_s=chol, **(full or {}))
+        save("bench_scaling", payload)
+        return
     rows = []
     scenes = [("paper bed (planar)", *paper_scene())]
     scenes += [(f"3D bed N = {n}", *random_bed(n)) for n in args.sizes]
@@ -244,6 +388,8 @@ def main():
               + ", ".join(f"{k} {v:.2f}" for k, v in growth.items()))
     payload = dict(machine=machine(), cholesky_798_s=chol, rows=rows, growth_exponents=growth,
                    pme_only=pme_rows)
+    if full is not None:
+        payload["full_steps"] = dict(machine=machine(), cholesky_798_s=chol, **full)
     save("bench_scaling", payload)
     plot(payload)
 

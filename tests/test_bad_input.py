@@ -362,6 +362,24 @@ def test_tall_paper_bed_is_the_paper_bed_with_room_above():
     assert tall_paper_bed.__doc__ and "(34, 2, 200)" in tall_paper_bed.__doc__
 
 
+def test_wide_paper_bed_keeps_the_paper_density_and_distributor_spacing():
+    from ase_fluidbed.scenes import wide_paper_bed
+
+    short = get_scene("paper_bed", settled=False)
+    wide = get_scene("wide_paper_bed_x2", settled=False)
+    assert np.allclose(np.diag(wide.cell), [68.0, 2.0, 100.0])
+    fixed = wide.arrays["fixed"].astype(bool)
+    assert fixed.sum() == 20 and (~fixed).sum() == 512
+    # distributor spacing 3.4 a, as in the paper's cell, and every sphere in the plane y = 0
+    assert np.allclose(np.diff(np.sort(wide.positions[fixed, 0])), 3.4)
+    assert np.all(wide.positions[:, 1] == 0.0)
+    # twice the spheres over twice the width: the loose packing reaches the same height
+    top = [a.positions[~a.arrays["fixed"].astype(bool), 2].max() for a in (short, wide)]
+    assert abs(top[1] - top[0]) < 2.5
+    with pytest.raises(ValueError, match="width"):
+        wide_paper_bed(0, settled=False)
+
+
 def test_unknown_scene_runner(tmp_path):
     with pytest.raises(ValueError, match=r"unknown scene 'nope'"):
         simulate_point(0.3, 1.0, out_dir=tmp_path, scene="nope", **RUN)

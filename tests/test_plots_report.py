@@ -195,3 +195,29 @@ def test_numerics_section_reads_the_corners_and_marks_beds_at_rest(tmp_path):
     # the report shows the grid's step and the preset's rule, not every step tried
     assert "| fast | 0.05 | 0.1 |" in text and "fast:timestep=0.35 |" not in text
     assert "Lubrication range" in text and "not run" in text
+
+
+def test_cell_height_section_refits_eq6_with_the_taller_cells_points():
+    from ase_fluidbed.report_sections import cell_height_section
+
+    # a grid on the exact line E = 1.0 (u - 0.1) at St = 10, except u = 0.8, packed under
+    # the distributor's image in the short cell (E far below the line, H far above)
+    flows = np.array([0.2, 0.3, 0.4, 0.6, 0.8])
+    e = 1.0 * (flows - 0.1)
+    e[-1] = 0.2
+    agg = dict(flow=flows, stokes=np.full(5, 10.0), E_mean=e, E_err=np.full(5, 0.01),
+               H_mean=np.array([20, 22, 25, 35, 68.0]), H_err=np.full(5, 0.5),
+               phase=np.array(["bubbling"] * 5, object), n_seeds=np.full(5, 3))
+    tall = dict(flow=[0.8, 0.8, 1.5], stokes=[10.0, 10.0, 10.0], seed=[0, 1, 0],
+                status=np.array(["ok"] * 3, object), E_mean=[0.69, 0.71, 1.4],
+                E_err=[0.01, 0.01, 0.01], H_mean=[46.0, 47.0, 80.0], H_err=[0.5, 0.5, 0.5],
+                phase=np.array(["bubbling"] * 3, object))  # text columns as read_table gives
+    text = "\n".join(cell_height_section(agg, tall))
+    # only the shared point is compared; its two tall seeds are averaged
+    assert "| 0.8 | 10 | 3, 2 | 0.2 ± 0.01 | 0.7 ± 0.01 | +35.4 |" in text
+    assert "| 1.5 |" not in text
+    grid_line, tall_line = [x for x in text.splitlines() if x.startswith("- Eq. (6)")]
+    assert "χ²/dof = 0" not in grid_line
+    # with the tall cell's point the line is exact: A_E = 1, u_c = 0.1, chi2 = 0
+    assert "A_E = 1 ± " in tall_line and "u_c = 0.1 ± " in tall_line
+    assert cell_height_section(agg, dict(tall, flow=[0.9, 0.9, 1.5])) == []
