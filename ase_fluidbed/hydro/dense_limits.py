@@ -9,15 +9,19 @@ from __future__ import annotations
 
 import os
 
-MATRIX_FREE_CROSSOVER = 6000
+MATRIX_FREE_CROSSOVER = 3400
 """Solved unknowns ``nc N`` (3N in 3D, 2N planar) from which
 :class:`~.resistance.TerminalVelocitySolver` takes the matrix-free path by itself.
 
-Provisional: the dense step costs 0.9 s at 3D N = 1000 and 6.4 s at N = 2000 on the
-reference machine (``benchmarks/results/bench_scaling.json``), the matrix-free one was not
-yet timed on a quiet machine with the fast Ewald product.  Set it from
-``python benchmarks/bench_scaling.py --matrix-free`` on a quiet machine (the smallest
-size where ``step_matrix_free_s < step_direct_s``)."""
+Measured (``benchmarks/bench_scaling.py --full-steps``, whole steps of the fast preset at
+u = 0.3, St = 10, one thread, in ratios to a Cholesky(798) timed in the same run): planar
+beds of 1064 spheres (2128 unknowns) step in 42 Cholesky densely against 87 matrix-free,
+of 2128 spheres (4256 unknowns) in 267 against 193; the two costs grow like N^2.7 and
+N^1.1 there and cross near 3400 unknowns.  3D beds (phi = 0.3) cross earlier: at N = 1000
+(3000 unknowns) the matrix-free step is already 2.1x faster (98 against 207 Cholesky),
+at N = 2000 3.5x.  One threshold for both keeps small 3D problems (<= 1133 spheres) on
+the dense path, which also gives forces (the matrix-free path gives terminal velocities
+only)."""
 
 MATRIX_FREE_GMRES_TOL = 1e-7
 """Loosest GMRES tolerance of the matrix-free path in :class:`~.resistance.TerminalVelocitySolver`

@@ -27,7 +27,11 @@ Backends
     that the caller's multiplier carries (eq. 3.9 of the 2011 paper); hence it needs
     ``xi``.  No optional dependency: the fallback when neither library is installed.
 
-:func:`make_nufft` picks one (``"auto"``: finufft, then ducc0, then the own loops).
+:func:`make_nufft` picks one (``"auto"``: ducc0, then finufft, then the own loops).  ducc0
+comes first because it was the faster of the two in every product timed on one thread
+(``benchmarks/bench_fast_ewald.py``, 3D beds at phi = 0.3, Ewald tolerance 1e-5, the same
+modes and error 4–7e-7 for both): 16.7 against 21.0 ms at N = 1000, 20.5 against 34.6 ms
+at N = 2000, 37.2 against 45.1 ms at N = 4000 (the dense product there: 64.6 ms).
 """
 from __future__ import annotations
 
@@ -40,9 +44,9 @@ BACKENDS = ("finufft", "ducc0", "gaussian")
 
 
 def available_backends():
-    """The backends whose library imports here (``"gaussian"`` always)."""
+    """The backends whose library imports here, fastest first (``"gaussian"`` always)."""
     out = []
-    for name in ("finufft", "ducc0"):
+    for name in ("ducc0", "finufft"):
         try:
             __import__(name)
             out.append(name)
@@ -280,7 +284,7 @@ class GaussianNufft:
 
 
 def make_nufft(backend, lengths, modes, eps, ntrans, *, xi, k_cut, nthreads=1):
-    """Build a backend (``"auto"``: finufft, then ducc0, then ``"gaussian"``).
+    """Build a backend (``"auto"``: ducc0, then finufft, then ``"gaussian"``).
 
     Raises
     ------
