@@ -135,12 +135,12 @@ def width_row(width, n_blocks, root=None):
     return row
 
 
-COLUMNS = [("E_mean", "Ē [U0²]", 4), ("H_mean", "H̄ [a]", 2), ("V_H", "V_H [a²]", 3),
+COLUMNS = [("E_mean", "Ē [U0²]", 4), ("H_mean", "H̄ [a]", 4), ("V_H", "V_H [a²]", 3),
            ("V_H_scaled", "V_H N/256 [a²]", 3), ("D_x", "D_x [a U0]", 3),
            ("bubble_rate", "bubbles per a/U0 per 256", 4),
            ("bubbles_per_frame", "bubbles per frame per 256", 3),
-           ("bubble_area", "area [a²]", 1), ("rise_velocity", "rise [U0]", 3),
-           ("lifetime", "lifetime [a/U0]", 1)]
+           ("bubble_area", "area [a²]", 3), ("rise_velocity", "rise [U0]", 3),
+           ("lifetime", "lifetime [a/U0]", 3)]
 
 
 def _fmt(v, e, digits):
