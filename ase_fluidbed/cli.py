@@ -243,10 +243,26 @@ def _cmd_report(args):
     tall = args.tall_cell
     if tall is None:
         default = Path(args.results).parent / "tall_cell"
-        tall = default if (default / "summary.csv").exists() else None
+        tall = default if _same_run_settings(args.results, default) else None
+    elif str(tall).lower() == "none":
+        tall = None
     print(write_report(args.results, figures=not args.no_figures, numerics=numerics,
                        tall_cell=tall))
     return 0
+
+
+def _same_run_settings(results, other, keys=("settings.run.knobs.preset",
+                                              "settings.run.total_time")):
+    """Whether sweep folder ``other`` exists and was run with the preset and run length of
+    ``results`` (so that its points may stand beside them in a report)."""
+    from .analysis import read_table
+
+    paths = [Path(results) / "summary.csv", Path(other) / "summary.csv"]
+    if not all(p.exists() for p in paths):
+        return False
+    a, b = (read_table(p) for p in paths)
+    return all(k in a and k in b and {str(v) for v in a[k]} == {str(v) for v in b[k]}
+               for k in keys)
 
 
 def _announce_compile():
@@ -563,8 +579,8 @@ def build_parser():
                          "when it exists")
     rp.add_argument("--tall-cell", default=None,
                     help="sweep folder of grid points run in a taller cell, compared and "
-                         "refitted (default: tall_cell next to the results folder, when it "
-                         "exists)")
+                         "refitted; 'none': leave out (default: tall_cell next to the "
+                         "results folder, when it ran the same preset and run length)")
     rp.set_defaults(func=_cmd_report)
     vw = sub.add_parser("view", help="open a run in ase gui, looking at the bed's x-z plane",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)

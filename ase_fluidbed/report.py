@@ -247,8 +247,12 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
 
     L += diffusion_convergence_section(rd / "points", t)
     L += epsilon_window_section(eps_scan, (PAPER["epsilon"]["value"], PAPER["epsilon"]["error"]))
-    if tall_cell is not None and (Path(tall_cell) / "summary.csv").exists():
-        L += cell_height_section(agg, read_table(Path(tall_cell) / "summary.csv"))
+    if tall_cell is not None:
+        tall_csv = Path(tall_cell) / "summary.csv"
+        if not tall_csv.exists():
+            raise FileNotFoundError(f"tall_cell={str(tall_cell)!r} has no summary.csv")
+        L += cell_height_section(agg, read_table(tall_csv), source=str(tall_cell),
+                                 method=energy_method)
     if numerics is not None:
         L += numerics_section(numerics)
     if figs:

@@ -451,26 +451,80 @@ def epsilon_window_section(scan, paper=(0.113, 0.017)):
     return L
 
 
-def _fit_line(flow, e_mean, e_err, phase):
+def _fit_line(flow, e_mean, e_err, phase, method):
+    """Eq. (6) fitted to one St line: ``{A_E, u_c: (value, error), chi2_dof, n}`` or None."""
     from .analysis.fits import fit_energy_flow
 
-    r = fit_energy_flow(flow, e_mean, e_err, phase)
+    r = fit_energy_flow(flow, e_mean, e_err, phase, method=method)
     if not r.ok:
         return None
     return dict(A_E=(r.params["A_E"], r.errors["A_E"]), u_c=(r.params["u_c"], r.errors["u_c"]),
                 chi2_dof=r.chi2 / r.dof if r.dof else None, n=r.n_points)
 
 
-def cell_height_section(agg, tall_table, *, cell="(34, 2, 200)"):
+def _shared_points(agg, tall):
+    """Index pairs ``(i in tall, j in agg)`` of the points both tables have."""
+    grid_at = {_key(u, s): j for j, (u, s) in enumerate(zip(agg["flow"], agg["stokes"]))}
+    return [(i, grid_at[_key(u, s)]) for i, (u, s) in enumerate(zip(tall["flow"], tall["stokes"]))
+            if _key(u, s) in grid_at]
+
+
+def _cell_table_rows(agg, tall, shared):
+    """Markdown rows: Ē and H̄ of each shared point in both cells, and their σ-distance."""
+    def z(a, ea, b, eb):
+        s = math.hypot(ea, eb)
+        return f"{(b - a) / s:+.1f}" if s > 0 else "—"
+
+    rows = []
+    for i, j in shared:
+        cells = []
+        for k, ek in (("E_mean", "E_err"), ("H_mean", "H_err")):
+            a, ea, b, eb = (float(agg[k][j]), float(agg[ek][j]), float(tall[k][i]),
+                            float(tall[ek][i]))
+            cells += [_num(a, ea), _num(b, eb), z(a, ea, b, eb)]
+        rows.append(f"| {float(tall['flow'][i]):g} | {float(tall['stokes'][i]):g} | "
+                    f"{int(agg['n_seeds'][j])}, {int(tall['n_seeds'][i])} | "
+                    + " | ".join(cells) + " |")
+    return rows
+
+
+def _refit_lines(agg, tall, shared, method):
+    """Eq. (6) per St of the shared points: on the grid, then with the tall cell's Ē, errors
+    and phases in place of the grid's at those points."""
+    lines = []
+    for st in sorted({float(tall["stokes"][i]) for i, _ in shared}):
+        on = np.isclose(np.asarray(agg["stokes"], float), st)
+        flow = np.asarray(agg["flow"], float)[on]
+        e, ee = (np.asarray(agg[k], float)[on].copy() for k in ("E_mean", "E_err"))
+        phase = np.asarray(agg["phase"], object)[on].copy()
+        before = _fit_line(flow, e, ee, phase, method)
+        for i, _ in shared:
+            if np.isclose(float(tall["stokes"][i]), st):
+                m = np.isclose(flow, float(tall["flow"][i]))
+                e[m], ee[m] = float(tall["E_mean"][i]), float(tall["E_err"][i])
+                if "phase" in tall:
+                    phase[m] = tall["phase"][i]
+        after = _fit_line(flow, e, ee, phase, method)
+        for name, f in (("the grid alone", before), ("the tall cell's points in", after)):
+            if f is None:
+                lines.append(f"- Eq. (6) at St = {st:g}, {name}: no fit.")
+                continue
+            lines.append(f"- Eq. (6) at St = {st:g}, {name}: A_E = {_num(*f['A_E'])} U0, "
+                         f"u_c = {_num(*f['u_c'])} U0, χ²/dof = {_num(f['chi2_dof'])} "
+                         f"({f['n']} points).")
+    return lines
+
+
+def cell_height_section(agg, tall_table, *, cell="(34, 2, 200)", source="results/tall_cell",
+                        method="fluidized"):
     """The grid's points against the same points run in a taller cell, and eq. (6) refitted.
 
     In the paper's cell (L_z = 100 a, periodic in z) a bed expanded by a large u_inf reaches
     the underside of the distributor's periodic image and may pack against it; a taller cell
-    tells what the bed does with room above (``results/tall_cell``).  For every point of
-    ``tall_table`` (a per-run summary table, seeds aggregated here as in the grid) this
-    gives Ē and H̄ in both cells and their σ-distance, then the Ē(u_inf) line of eq. (6) at
-    that St fitted once on the grid and once with the tall cell's values in place of the
-    grid's at the points both have.
+    tells what the bed does with room above.  For every point of ``tall_table`` (seeds
+    aggregated here as in the grid) this gives Ē and H̄ in both cells and their σ-distance,
+    then the Ē(u_inf) line of eq. (6) at that St fitted once on the grid and once with the
+    tall cell's values (and phases) in place of the grid's at the points both have.
 
     Parameters
     ----------
@@ -478,8 +532,11 @@ def cell_height_section(agg, tall_table, *, cell="(34, 2, 200)"):
         The grid's seed-aggregated points (:func:`~ase_fluidbed.analysis.aggregate_points`).
     tall_table : dict of str -> array_like
         Per-run summary table of the taller cell's runs.
-    cell : str
-        The taller cell, for the heading.
+    cell, source : str
+        The taller cell and where its runs are, for the text.
+    method : {"fluidized", "piecewise"}
+        How eq. (6) treats fixed points, as in the report's own fit
+        (:func:`~ase_fluidbed.analysis.fits.fit_energy_flow`).
 
     Returns
     -------
@@ -487,49 +544,17 @@ def cell_height_section(agg, tall_table, *, cell="(34, 2, 200)"):
         Markdown lines (none when no point is shared).
     """
     tall = aggregate_points(tall_table)
-    grid_at = {_key(u, s): i for i, (u, s) in enumerate(zip(agg["flow"], agg["stokes"]))}
-    shared = [(i, grid_at[_key(u, s)]) for i, (u, s) in enumerate(zip(tall["flow"], tall["stokes"]))
-              if _key(u, s) in grid_at]
+    shared = _shared_points(agg, tall)
     if not shared:
         return []
     L = [f"## Room above the bed: the paper's cell against a cell {cell}\n",
          "The cell is periodic in z, so a bed expanded to L_z = 100 a meets the underside of "
-         "the distributor's periodic image. The same points run in a taller cell "
-         "(`results/tall_cell`; seeds aggregated as in the grid):\n",
+         f"the distributor's periodic image. The same points run in a taller cell (`{source}`; "
+         "seeds aggregated as in the grid):\n",
          "| u∞ | St | seeds (grid, tall) | Ē grid | Ē tall | σ | H̄ grid [a] | H̄ tall [a] | σ |",
          "|---|---|---|---|---|---|---|---|---|"]
-
-    def z(a, ea, b, eb):
-        s = math.hypot(ea, eb)
-        return f"{(b - a) / s:+.1f}" if s > 0 else "—"
-
-    for i, j in shared:
-        cells = []
-        for k, ek in (("E_mean", "E_err"), ("H_mean", "H_err")):
-            a, ea, b, eb = (float(agg[k][j]), float(agg[ek][j]), float(tall[k][i]),
-                            float(tall[ek][i]))
-            cells += [_num(a, ea), _num(b, eb), z(a, ea, b, eb)]
-        L.append(f"| {float(tall['flow'][i]):g} | {float(tall['stokes'][i]):g} | "
-                 f"{int(agg['n_seeds'][j])}, {int(tall['n_seeds'][i])} | " + " | ".join(cells)
-                 + " |")
+    L += _cell_table_rows(agg, tall, shared)
     L.append("")
-    for st in sorted({float(tall["stokes"][i]) for i, _ in shared}):
-        on = np.isclose(np.asarray(agg["stokes"], float), st)
-        flow = np.asarray(agg["flow"], float)[on]
-        e, ee = (np.asarray(agg[k], float)[on].copy() for k in ("E_mean", "E_err"))
-        phase = np.asarray(agg["phase"], object)[on]
-        before = _fit_line(flow, e, ee, phase)
-        for i, _ in shared:
-            if np.isclose(float(tall["stokes"][i]), st):
-                m = np.isclose(flow, float(tall["flow"][i]))
-                e[m], ee[m] = float(tall["E_mean"][i]), float(tall["E_err"][i])
-        after = _fit_line(flow, e, ee, phase)
-        for name, f in (("the grid alone", before), ("the tall cell's points in", after)):
-            if f is None:
-                L.append(f"- Eq. (6) at St = {st:g}, {name}: no fit.")
-                continue
-            L.append(f"- Eq. (6) at St = {st:g}, {name}: A_E = {_num(*f['A_E'])} U0, "
-                     f"u_c = {_num(*f['u_c'])} U0, χ²/dof = {_num(f['chi2_dof'])} "
-                     f"({f['n']} points).")
+    L += _refit_lines(agg, tall, shared, method)
     L.append("")
     return L

@@ -357,10 +357,15 @@ def wide_paper_bed(width=2, seed=0, **kwargs):
         Seed of the initial lattice jitter (built and cached on first use).
     **kwargs
         Passed to :func:`bed` (they replace :data:`WIDE_SETTLE` where they overlap).
+
+    Returns
+    -------
+    ase.Atoms
+        ``266 width`` spheres, the fixed ones first (as :func:`bed`).
     """
+    if isinstance(width, bool) or int(width) != width or width < 1:
+        raise ValueError(f"width must be an integer >= 1, got {width!r}")
     width = int(width)
-    if width < 1:
-        raise ValueError(f"width must be an integer >= 1, got {width}")
     cell = (width * PAPER_CELL[0], PAPER_CELL[1], PAPER_CELL[2])
     return bed(width * PAPER_N_MOBILE, width * PAPER_N_FIXED, cell, planar=True, seed=seed,
                **{**WIDE_SETTLE, **kwargs})

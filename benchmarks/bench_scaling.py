@@ -266,9 +266,15 @@ def full_step_row(n, planar, linear_solver, steps, timeout):
         return dict(n=n, planar=planar, linear_solver=linear_solver,
                     error=f"over {timeout:g} s")
     except subprocess.CalledProcessError as exc:
+        lines = (exc.stderr or "").strip().splitlines()
         return dict(n=n, planar=planar, linear_solver=linear_solver,
-                    error=exc.stderr.strip().splitlines()[-1] if exc.stderr else "failed")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+                    error=lines[-1] if lines else f"exit status {exc.returncode}")
+    lines = out.stdout.strip().splitlines()
+    try:
+        return json.loads(lines[-1])
+    except (IndexError, ValueError):
+        return dict(n=n, planar=planar, linear_solver=linear_solver,
+                    error=f"no result line in the child's output: {lines[-1:]}")
 
 
 def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
@@ -277,7 +283,9 @@ def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
     for planar, ns in ((False, sizes), (True, planar_sizes)):
         for n in ns:
             nc = 2 if planar else 3
-            solvers = ["matrix_free"] + (["mixed"] if nc * n <= dense_max else [])
+            # planar sizes count mobile spheres (+ 10 fixed per 256); 3D sizes count all
+            n_total = n + (n // 256) * 10 if planar else n
+            solvers = ["matrix_free"] + (["mixed"] if nc * n_total <= dense_max else [])
             for solver in solvers:
                 r = full_step_row(n, planar, solver, steps, timeout)
                 if "error" not in r:
@@ -336,6 +344,8 @@ def main():
     if args.only_full_steps:
         import json
 
+        if full is None:
+            ap.error("--only-full-steps needs --full-steps or --planar-full-steps sizes")
         from _common import RESULTS
 
         path = RESULTS / "bench_scaling.json"

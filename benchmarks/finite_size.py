@@ -13,9 +13,11 @@ many spheres per width (:func:`ase_fluidbed.scenes.wide_paper_bed`: L_x = 34, 68
   variance of the mean height falls like 1/L_x, and this product stays flat;
 * the bubbles (:func:`ase_fluidbed.analysis.voids.void_statistics`): tracked bubbles per
   a/U0 and bubbles seen per frame, both per 256 spheres (per paper width), their mean
-  area, median rise velocity and lifetime.  Errors: the scatter of the same statistics
-  over ``--blocks`` sub-windows of every seed's window (each ~500 a/U0, much longer than
-  a bubble's life), std / sqrt(n).
+  area, median rise velocity and lifetime, from each seed's whole window (its summary).
+  Errors: the scatter of the same statistics over ``--blocks`` sub-windows of every
+  seed's window (400 a/U0 at 2000 a/U0 a run, 200 at 1000: much longer than a bubble's
+  life; a bubble cut by a block edge counts in neither), std / sqrt(n); without the
+  trajectories (a fresh clone) the seed scatter.
 
 Runs go through :func:`ase_fluidbed.sweep.run_sweep` (resumable: a finished point is
 skipped, an interrupted one resumes from its checkpoint) into
@@ -94,7 +96,8 @@ def bubble_blocks(width, n_blocks, root=None):
         s = json.loads(summ.read_text())
         edges = np.linspace(s["t_start"], s["t_end"], n_blocks + 1)
         for a, b in zip(edges[:-1], edges[1:]):
-            v = void_statistics(traj, t_start=a, t_end=b)
+            # every frame (1 a/U0 apart), as the summaries' whole-window statistics
+            v = void_statistics(traj, t_start=a, t_end=b, every=1)
             blocks.append({k: float(v[k]) for k in BUBBLE_VALUES})
     return blocks
 
@@ -113,26 +116,33 @@ def width_row(width, n_blocks, root=None):
     """One row of the table: per-sphere observables of one width, with errors."""
     table = read_table(point_dir(width, root) / "summary.csv")
     agg = aggregate_points(table)
+    ok = np.asarray(table.get("status", ["ok"] * len(table["flow"])), object) == "ok"
     n_mobile = width * PAPER_N_MOBILE
     row = dict(width=width, L_x=width * PAPER_CELL[0], n_mobile=n_mobile,
                n_seeds=int(agg["n_seeds"][0]),
-               time_window=float(np.sum(np.asarray(table["time_window"], float))))
+               time_window=float(np.sum(np.asarray(table["time_window"], float)[ok])))
     for k in SUMMARY_VALUES:
         row[k], row[err_key(k)] = float(agg[k][0]), float(agg[err_key(k)][0])
     row["V_H_scaled"] = row["V_H"] * n_mobile / PAPER_N_MOBILE
     row["V_H_scaled_err"] = row["V_H_err"] * n_mobile / PAPER_N_MOBILE
+    # values: the seeds' whole-window statistics (the same with or without trajectories);
+    # errors: the scatter over sub-windows where the trajectories are here, else over seeds
+    whole = _whole_window_bubbles(width, root)
     blocks = bubble_blocks(width, n_blocks, root)
     row["n_bubble_blocks"] = len(blocks)
-    if not blocks:  # a fresh clone: whole windows, the seed scatter as the only error
-        blocks = _whole_window_bubbles(width, root)
     for k in BUBBLE_VALUES:
-        vals = np.array([b[k] for b in blocks], float)
-        vals = vals[np.isfinite(vals)]
         scale = 1.0 / width if k in PER_WIDTH else 1.0
+        vals = _finite([w[k] for w in whole])
         row[k] = float(vals.mean()) * scale if len(vals) else None
-        row[k + "_err"] = (float(vals.std(ddof=1) / math.sqrt(len(vals))) * scale
-                           if len(vals) > 1 else None)
+        spread = _finite([b[k] for b in blocks]) if blocks else vals
+        row[k + "_err"] = (float(spread.std(ddof=1) / math.sqrt(len(spread))) * scale
+                           if len(spread) > 1 else None)
     return row
+
+
+def _finite(values):
+    v = np.asarray(values, float)
+    return v[np.isfinite(v)]
 
 
 COLUMNS = [("E_mean", "Ē [U0²]", 4), ("H_mean", "H̄ [a]", 4), ("V_H", "V_H [a²]", 3),
@@ -220,7 +230,8 @@ def main(argv=None):
                             args.out)
             print(f"L_x = {w * PAPER_CELL[0]:g}: {res.computed} computed, {res.skipped} "
                   f"skipped, {res.failed} failed", flush=True)
-    widths = sorted(w for w in PLAN if (point_dir(w, args.out) / "summary.csv").exists())
+    widths = sorted(w for w in set(PLAN) | set(args.widths)
+                    if (point_dir(w, args.out) / "summary.csv").exists())
     rows = [width_row(w, args.blocks, args.out) for w in widths]
     if not rows:
         print("no finished points")

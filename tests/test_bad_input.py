@@ -376,8 +376,9 @@ def test_wide_paper_bed_keeps_the_paper_density_and_distributor_spacing():
     # twice the spheres over twice the width: the loose packing reaches the same height
     top = [a.positions[~a.arrays["fixed"].astype(bool), 2].max() for a in (short, wide)]
     assert abs(top[1] - top[0]) < 2.5
-    with pytest.raises(ValueError, match="width"):
-        wide_paper_bed(0, settled=False)
+    for bad in (0, 2.5):
+        with pytest.raises(ValueError, match="width"):
+            wide_paper_bed(bad, settled=False)
 
 
 def test_unknown_scene_runner(tmp_path):

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-finite_size = pytest.importorskip("finite_size")
+import finite_size  # noqa: E402
 
 from ase_fluidbed.analysis import write_table  # noqa: E402
 
@@ -31,8 +31,8 @@ def _point(root, width, seed, *, e, vh, rate, area):
 
 
 def test_rows_are_per_sphere_and_seeds_combine(tmp_path):
-    rows1 = [_point(tmp_path, 1, s, e=0.20 + 0.01 * s, vh=0.40, rate=0.10, area=20.0)
-             for s in (0, 1)]
+    rows1 = [_point(tmp_path, 1, s, e=0.20 + 0.01 * s, vh=0.40, rate=0.08 + 0.04 * s,
+                    area=20.0) for s in (0, 1)]
     write_table(rows1, finite_size.point_dir(1, tmp_path) / "summary.csv")
     rows2 = [_point(tmp_path, 2, 0, e=0.21, vh=0.20, rate=0.20, area=22.0)]
     write_table(rows2, finite_size.point_dir(2, tmp_path) / "summary.csv")
@@ -52,8 +52,9 @@ def test_rows_are_per_sphere_and_seeds_combine(tmp_path):
     assert r2["bubble_rate"] == pytest.approx(r1["bubble_rate"]) == pytest.approx(0.10)
     assert r2["bubbles_per_frame"] == pytest.approx(2.0)
     assert r2["bubble_area"] == pytest.approx(22.0)
-    # without trajectories the bubble errors are the seed scatter (one seed: none)
-    assert r1["bubble_rate_err"] == pytest.approx(0.0) and r2["bubble_rate_err"] is None
+    # without trajectories the bubble errors are the seed scatter, std / sqrt(n) with
+    # ddof 1 (0.0283 / sqrt 2 = 0.02); one seed: none
+    assert r1["bubble_rate_err"] == pytest.approx(0.02) and r2["bubble_rate_err"] is None
 
     table = finite_size.markdown([r1, r2])
     line = next(x for x in table.splitlines() if x.startswith("| 68 |") and "%" in x)

@@ -221,3 +221,22 @@ def test_cell_height_section_refits_eq6_with_the_taller_cells_points():
     # with the tall cell's point the line is exact: A_E = 1, u_c = 0.1, chi2 = 0
     assert "A_E = 1 ± " in tall_line and "u_c = 0.1 ± " in tall_line
     assert cell_height_section(agg, dict(tall, flow=[0.9, 0.9, 1.5])) == []
+
+
+def test_report_takes_a_tall_cell_only_of_the_same_preset_and_run_length(tmp_path):
+    from ase_fluidbed.analysis.summary import write_table
+    from ase_fluidbed.cli import _same_run_settings
+
+    def sweep(name, preset, total):
+        d = tmp_path / name
+        d.mkdir()
+        write_table([{"flow": 0.3, "stokes": 10.0, "seed": 0, "status": "ok",
+                      "settings.run.knobs.preset": preset, "settings.run.total_time": total}],
+                    d / "summary.csv")
+        return d
+
+    full, tall = sweep("paper_full", "fast", 4000.0), sweep("tall_cell", "fast", 4000.0)
+    quick, strict = sweep("paper_quick", "fast", 2000.0), sweep("strict", "paper", 4000.0)
+    assert _same_run_settings(full, tall)
+    assert not _same_run_settings(quick, tall) and not _same_run_settings(strict, tall)
+    assert not _same_run_settings(full, tmp_path / "absent")
