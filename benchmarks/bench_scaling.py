@@ -279,12 +279,14 @@ def full_step_row(n, planar, linear_solver, steps, timeout):
 
 def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
     """Whole steps against N, matrix-free and (up to ``dense_max`` unknowns) dense."""
+    from ase_fluidbed.scenes import PAPER_N_FIXED, PAPER_N_MOBILE
+
     rows = []
     for planar, ns in ((False, sizes), (True, planar_sizes)):
         for n in ns:
             nc = 2 if planar else 3
-            # planar sizes count mobile spheres (+ 10 fixed per 256); 3D sizes count all
-            n_total = n + (n // 256) * 10 if planar else n
+            # planar sizes count mobile spheres (the wide bed adds its fixed ones); 3D all
+            n_total = n + (n // PAPER_N_MOBILE) * PAPER_N_FIXED if planar else n
             solvers = ["matrix_free"] + (["mixed"] if nc * n_total <= dense_max else [])
             for solver in solvers:
                 r = full_step_row(n, planar, solver, steps, timeout)

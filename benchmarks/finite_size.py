@@ -42,6 +42,7 @@ import numpy as np
 sys.path.insert(0, __import__("os").path.dirname(__file__))
 
 from ase_fluidbed.analysis import aggregate_points, read_table  # noqa: E402
+from ase_fluidbed.analysis.summary import VALUE_ERRORS  # noqa: E402
 from ase_fluidbed.presets import resolve_preset  # noqa: E402
 from ase_fluidbed.scenes import PAPER_CELL, PAPER_N_MOBILE  # noqa: E402
 
@@ -54,11 +55,9 @@ SUMMARY_VALUES = ("E_mean", "H_mean", "V_H", "D_x")
 BUBBLE_VALUES = ("bubble_rate", "bubbles_per_frame", "bubble_area", "rise_velocity",
                  "lifetime")
 PER_WIDTH = ("bubble_rate", "bubbles_per_frame")  # extensive: divided by the width
-ERRORS = {"E_mean": "E_err", "H_mean": "H_err"}  # the summaries' names; others: <key>_err
-
-
 def err_key(key):
-    return ERRORS.get(key, key + "_err")
+    """The error column of ``key``: the summaries' own name, else ``<key>_err``."""
+    return VALUE_ERRORS.get(key, key + "_err")
 
 
 def scene_name(width):
