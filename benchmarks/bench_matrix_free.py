@@ -38,6 +38,7 @@ from bench_scaling import random_bed  # noqa: E402
 
 from ase_fluidbed.hydro import HydroSettings, solve_terminal_velocities  # noqa: E402
 from ase_fluidbed.hydro.matrix_free import DEFAULT_LONG_WAVE, MatrixFreeSolver  # noqa: E402
+from ase_fluidbed.hydro.near_field import DEFAULT_PRUNE, DEFAULT_SKIN  # noqa: E402
 
 FLOW = 0.3
 KNOBS = dict(lub_cutoff=4.0, min_gap=1e-4)
@@ -76,14 +77,15 @@ def run_one(n, phi, args, chol):
     t0 = time.perf_counter()
     solver = MatrixFreeSolver(cell, components=comps, ewald_tol=args.tol, n=n,
                               backend=args.backend, solve_rtol=args.gmres_tol, prune=args.prune,
-                              fixed_block=args.fixed_block, long_wave=args.long_wave, **KNOBS)
+                              prune_skin=args.prune_skin, fixed_block=args.fixed_block, long_wave=args.long_wave, **KNOBS)
     v, info = solver.solve(pos, fixed, flow=FLOW)
     t_mf = time.perf_counter() - t0
     row = dict(n=n, phi=phi, long_wave=args.long_wave, fixed_block=args.fixed_block, grid=list(solver.operator.params.modes),
                r_cut=solver.operator.params.r_cut, matrix_free_s=t_mf,
                matrix_free_per_cholesky=t_mf / chol, gmres_iterations=info["iterations"],
                gmres_residual=info["residual"], lubrication_nonzeros=info["lubrication_nonzeros"],
-               factor=solver.near_field.method)
+               factor=solver.near_field.method, prune=args.prune, prune_skin=args.prune_skin,
+               factor_nonzeros=solver.near_field.factor_nonzeros)
     if n <= args.dense_max:
         st = HydroSettings(ewald_tol=args.tol, planar=args.planar, far_field="ewald", **KNOBS)
         t0 = time.perf_counter()
@@ -106,7 +108,10 @@ def main():
     ap.add_argument("--tol", type=float, default=1e-6, help="Ewald accuracy of both paths")
     ap.add_argument("--gmres-tol", type=float, default=1e-6)
     ap.add_argument("--backend", default="auto")
-    ap.add_argument("--prune", type=float, default=2.5)
+    ap.add_argument("--prune", type=float, default=DEFAULT_PRUNE,
+                    help="range [a] of the preconditioner's near field")
+    ap.add_argument("--prune-skin", type=float, default=DEFAULT_SKIN,
+                    help="Verlet skin [a] of the preconditioner's pair list")
     ap.add_argument("--fixed-block", default="self", choices=("dense", "self"))
     ap.add_argument("--long-wave", type=float, default=DEFAULT_LONG_WAVE,
                     help="wavenumber [1/a] of the preconditioner's long-wave correction")
@@ -124,12 +129,13 @@ def main():
                      if "dense_s" in row else "")
             print(f"phi = {phi} N = {n}: matrix-free {row['matrix_free_s']:.3g} s "
                   f"({row['matrix_free_per_cholesky']:.3g} Cholesky), {row['gmres_iterations']} "
-                  f"GMRES its (residual {row['gmres_residual']:.1e}), modes {row['grid']}, "
+                  f"GMRES its (residual {row['gmres_residual']:.1e}), factor nnz "
+                  f"{row['factor_nonzeros']}, modes {row['grid']}, "
                   f"r_cut {row['r_cut']:.2f}{dense}", flush=True)
     name = args.out or ("bench_matrix_free_planar" if args.planar else "bench_matrix_free")
     save(name, dict(machine=machine(), cholesky_798_s=chol, flow=FLOW, knobs=KNOBS,
                     tol=args.tol, gmres_tol=args.gmres_tol, prune=args.prune,
-                    fixed_block=args.fixed_block, planar=args.planar, rows=rows))
+                    prune_skin=args.prune_skin, fixed_block=args.fixed_block, planar=args.planar, rows=rows))
 
 
 if __name__ == "__main__":

@@ -106,12 +106,13 @@ def test_symmetric_translation_invariant_and_positive(spatial):
     np.testing.assert_allclose(op.matvec(moved, f), op.matvec(pos, f), atol=1e-8)
 
 
-def test_real_space_kernel_against_a_numpy_loop(spatial):
+@pytest.mark.parametrize("rc", [6.0, 5.0])  # 5 < BOX / 2: the k-d tree search
+def test_real_space_kernel_against_a_numpy_loop(spatial, rc):
     from ase_fluidbed.hydro.ewald import real_space_fg, self_mobility
     from ase_fluidbed.hydro.pairs import pairs_within
 
     pos, f, _ = spatial
-    xi, rc = 0.6, 6.0
+    xi = 0.6
     out = real_space_apply(real_space_pairs(pos, BOX, xi, rc), f)
     ref = self_mobility(xi) * f
     ii, jj, rv = pairs_within(pos, BOX, rc, self_images=True)  # all separations > 2
@@ -152,3 +153,14 @@ def test_missing_library_fails_clearly_and_auto_falls_back(monkeypatch):
     fast_ewald_parameters.cache_clear()
     assert FastEwaldMobility(BOX, 1e-6, n=10).params.backend == "gaussian"
     fast_ewald_parameters.cache_clear()
+
+
+def test_wide_planar_cell_splits_inside_the_searched_range():
+    """The issue's wide planar bed (4256 spheres in (544, 2, 100)): the real-space sum runs
+    over the many ``L_y = 2`` images, so the balanced ``xi`` is large on the scale of the
+    cell.  An ``xi`` range scaled by the cell alone capped it, at ``r_cut`` 14.9 a and a
+    product 4.5 times slower than at the modelled optimum, 7.4 a (fastest scanned: 7.8 a,
+    ``bench_fast_ewald.py --planar --scan``)."""
+    p = fast_ewald_parameters((544.0, 2.0, 100.0), 1e-5, components=(0, 2), n=4256,
+                              backend="ducc0" if "ducc0" in BACKENDS else BACKENDS[0])
+    assert 5.0 < p.r_cut < 10.0, p

@@ -144,6 +144,28 @@ def test_pair_search_finds_every_image(side, n, cutoff, self_images, periodic, s
         _check_rvec(pos, cell, got)
 
 
+@PROPS
+@given(sides, st.integers(2, 12), st.floats(0.3, 0.99), st.integers(0, 2 ** 32 - 1))
+def test_kdtree_pairs_is_the_brute_force_set(side, n, frac, seed):
+    """The k-d tree search: the brute-force set and separations, with unwrapped positions,
+    a coordinate a hair below 0 (it wraps to ``L`` in floating point) and a pair at exactly
+    the cutoff (left out, as by the other searches)."""
+    rng = np.random.default_rng(seed)
+    cutoff = frac * 0.5 * side.min()
+    pos = rng.uniform(0.0, 1.0, (n, 3)) * side + rng.integers(-1, 2, (n, 3)) * side
+    pos[0, 0] = -1e-17
+    pos[1] = pos[0] + np.array([cutoff, 0.0, 0.0])
+    got = P.kdtree_pairs(pos, side, cutoff)
+    assert _as_set(got) == brute_pairs(pos, side, cutoff, False)
+    assert np.all(got[0] < got[1])
+    _check_rvec(pos, side, got)
+
+
+def test_kdtree_pairs_refuses_a_cell_where_several_images_reach():
+    with pytest.raises(ValueError, match="2 cutoff"):
+        P.kdtree_pairs(np.zeros((2, 3)), [10.0, 2.0, 10.0], 1.5)
+
+
 def _as_set(got):
     i, j, r, img = got
     return {(int(a), int(b), tuple(int(x) for x in m)) for a, b, m in zip(i, j, img)}

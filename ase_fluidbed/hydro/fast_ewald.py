@@ -52,9 +52,11 @@ from .real_space import real_space_apply, real_space_pairs
 # choice of xi, never the accuracy.  Re-measure on a quiet machine.
 MODE_COST_PER_PAIR = {"finufft": 3.0, "ducc0": 3.0, "gaussian": 1.5}
 
-#: NUFFT tolerance relative to the Ewald tolerance (the reciprocal part is a fraction
-#: of the product, and finufft/ducc0 errors are relative to the l1 norm of the strengths).
-NUFFT_EPS_FACTOR = 0.1
+#: NUFFT tolerance relative to the Ewald tolerance.  The product's error is the Ewald
+#: truncation's: at tol 1e-5 (3D N = 2000, planar 2128, random and uniform forces) it is
+#: 5.9e-7 / 6.5e-6 / 6.2e-8 / 2.7e-7 of max |M f| with the NUFFT at 0.1 tol, and within
+#: 2 % of that at 1.0 tol, where the product is 10-35 % faster; 0.5 keeps a margin.
+NUFFT_EPS_FACTOR = 0.5
 
 
 @dataclass(frozen=True)
@@ -163,7 +165,9 @@ def fast_ewald_parameters(cell, tol=1e-6, components=(0, 1, 2), backend="auto", 
     vol13 = float(np.prod(lengths)) ** (1 / 3) if not planar else math.sqrt(
         lengths[0] * lengths[2])
     best = None
-    for x in np.geomspace(0.3 / vol13, 60.0 / vol13, 81):
+    # up to xi = 4/a (r_cut ~ 1 a at tol 1e-6) whatever the cell: a wide planar cell has a
+    # large area scale but its real-space pairs also count the many short-side images
+    for x in np.geomspace(0.3 / vol13, max(60.0 / vol13, 4.0), 121):
         rc, kc = _cutoffs(float(x), float(tol), lengths)
         if r_cut is not None:
             if rc <= r_cut:
@@ -333,8 +337,12 @@ class FastEwaldMobility:
         out = real_space_apply(self.pairs, f, self.components)
         return self._reciprocal(f, out)
 
-    def matvec(self, positions, forces):
-        """``M^inf f`` at ``positions`` (bound again only if they changed)."""
+    def ensure_bound(self, positions):
+        """:meth:`bind` ``positions`` (N, 3) [a] unless they are the bound ones."""
         if self._pos is None or not np.array_equal(self._pos, positions):
             self.bind(positions)
+
+    def matvec(self, positions, forces):
+        """``M^inf f`` at ``positions`` (bound again only if they changed)."""
+        self.ensure_bound(positions)
         return self.apply(forces)

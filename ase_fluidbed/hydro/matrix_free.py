@@ -60,7 +60,7 @@ import numpy as np
 from ..aliases import MATRIX_FREE_ALIASES, accepts_aliases
 from .fast_ewald import FastEwaldMobility
 from .lubrication import DEFAULT_CUTOFF, DEFAULT_MIN_GAP, lubrication_sparse
-from .near_field import DEFAULT_PRUNE, NearFieldFactor
+from .near_field import DEFAULT_PRUNE, DEFAULT_SKIN, NearFieldFactor
 from .pairs import VerletPairs
 from .validation import DEFAULT_OVERLAP_TOL, check_cell, check_overlaps, check_positions
 
@@ -121,7 +121,10 @@ class MatrixFreeSolver:
     restart, maxiter : int
         GMRES restart length and number of restart cycles.
     pair_skin : float
-        Verlet skin [a] of the lubrication and preconditioner pair lists.
+        Verlet skin [a] of the lubrication pair list.
+    prune_skin : float
+        Verlet skin [a] of the preconditioner's pair list (its candidates are all factored,
+        so it is kept narrow; :data:`.near_field.DEFAULT_SKIN`).
     long_wave : float
         Wavenumber [1/a] below which the reciprocal-space part of ``M^inf`` enters the
         preconditioner's ``M~_MM`` exactly (a low-rank term, by Woodbury's identity with the
@@ -139,7 +142,7 @@ class MatrixFreeSolver:
                  lub_cutoff=DEFAULT_CUTOFF, min_gap=DEFAULT_MIN_GAP, backend="auto",
                  prune=DEFAULT_PRUNE, self_mobility=0.5, factor_method="auto",
                  fixed_block="self", solve_rtol=1e-8, restart=60, maxiter=20, pair_skin=0.5,
-                 nthreads=1, long_wave=DEFAULT_LONG_WAVE):
+                 nthreads=1, long_wave=DEFAULT_LONG_WAVE, prune_skin=DEFAULT_SKIN):
         cell = check_cell(cell)
         if cell is None:
             raise ValueError("the matrix-free solve needs a periodic cell (spectral Ewald)")
@@ -165,7 +168,7 @@ class MatrixFreeSolver:
         self.lub_pairs = VerletPairs(self.lub_cutoff, pair_skin)
         self.near_field = NearFieldFactor(min(prune, self.lub_cutoff), 1.0 / self.m0,
                                           min_gap=self.min_gap, components=self.components,
-                                          method=factor_method, skin=pair_skin)
+                                          method=factor_method, skin=prune_skin)
         self._ff = self._ff_key = None
 
     @property
@@ -221,7 +224,7 @@ class MatrixFreeSolver:
         if not (np.isfinite(flow) and np.isfinite(gravity)):
             raise ValueError(f"flow and gravity must be finite, got {flow!r}, {gravity!r}")
         lub = self._lubrication(pos, max_input_overlap).tocsr()
-        self.operator.matvec(pos, np.zeros((n, nc)))  # binds the positions (pairs, points)
+        self.operator.ensure_bound(pos)  # real-space pairs and NUFFT points, once per solve
         rows_m, rows_f = _rows(mob, nc), _rows(fixed, nc)
         nm = rows_m.size
         zc = self.components.index(2)

@@ -30,8 +30,18 @@ import numpy as np
 from .lubrication import lubrication_pairs, _block_entries
 from .pairs import VerletPairs
 
-DEFAULT_PRUNE = 2.5
-"""Centre distance [a] of the pairs kept in the preconditioner (Fiore & Swan 2019 use ~2.1–2.5)."""
+DEFAULT_PRUNE = 2.1
+"""Centre distance [a] of the pairs kept in the preconditioner (Fiore & Swan 2019 use ~2.1–2.5).
+
+Measured (``benchmarks/bench_matrix_free.py --prunes``, 3D phi = 0.3, N = 4000): 2.1 a with
+a 0.1 a skin gives the same GMRES iterations as 2.5 a with a 0.5 a skin (26 and 26) at a
+factor 65 times smaller (nnz(L) 5.2e4 against 3.3e6): pairs of gap > 0.1 a are soft enough
+for GMRES, and below ~2.2 a the pair graph no longer percolates, so the factor has no fill.
+"""
+
+DEFAULT_SKIN = 0.1
+"""Verlet skin [a] of the preconditioner's pair list: every candidate (to ``prune + skin``)
+enters the factored matrix, so a wide skin is fill, not accuracy."""
 
 FACTOR_METHODS = ("auto", "cholmod", "splu")
 
@@ -67,10 +77,13 @@ class NearFieldFactor:
     ----------
     analyses, factorizations : int
         Symbolic analyses (orderings) and numeric factorizations so far.
+    factor_nonzeros : int
+        Stored entries of the last factor (``L`` for CHOLMOD, ``L + U`` for SuperLU): its
+        fill, which sets the cost of a factorization and of a solve.
     """
 
     def __init__(self, prune=DEFAULT_PRUNE, shift=2.0, *, min_gap=1e-6, components=(0, 1, 2),
-                 method="auto", skin=0.5):
+                 method="auto", skin=DEFAULT_SKIN):
         if not prune > 2.0:
             raise ValueError(f"prune must exceed contact (2 a), got {prune!r}")
         if not shift > 0:
@@ -93,6 +106,7 @@ class NearFieldFactor:
         self.factorizations = 0
         self._symbolic = self._key = None
         self._solve = None
+        self.factor_nonzeros = 0
 
     def _matrix(self, positions, cell, mobile):
         """``A`` (CSC) on the mobile rows; the pattern depends only on the pair list."""
@@ -134,10 +148,13 @@ class NearFieldFactor:
                 self.analyses += 1
             self._symbolic.cholesky_inplace(a)
             self._solve = self._symbolic.solve_A
+            self.factor_nonzeros = int(self._symbolic.L().nnz)
         else:
             from scipy.sparse.linalg import splu
 
-            self._solve = splu(a, permc_spec="MMD_AT_PLUS_A").solve
+            lu = splu(a, permc_spec="MMD_AT_PLUS_A")
+            self._solve = lu.solve
+            self.factor_nonzeros = int(lu.L.nnz + lu.U.nnz)
             self.analyses += 1
         self.factorizations += 1
         return self

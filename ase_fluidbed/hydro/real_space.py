@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from ..geometry.periodic import kdtree_pairs
 from .ewald import real_space_pair, self_mobility
 from .pairs import pairs_within
 
@@ -85,7 +86,11 @@ def real_space_pairs(positions, cell, xi, r_cut):
     """
     pos = np.ascontiguousarray(positions, float)
     reach = max(float(r_cut), 2.0)
-    ii, jj, rv = pairs_within(pos, cell, reach, self_images=True)
+    lengths = np.asarray(cell, float)
+    if np.all(lengths > 2.0 * reach):  # minimum images only: the tree is the fast search
+        ii, jj, rv, _ = kdtree_pairs(pos, lengths, reach)
+    else:
+        ii, jj, rv = pairs_within(pos, cell, reach, self_images=True)
     f, g = _pair_coefficients(rv, float(xi), float(r_cut) ** 2)
     return RealSpacePairs(ii, jj, rv, f, g, float(self_mobility(xi)), pos.shape[0])
 
