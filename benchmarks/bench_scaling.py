@@ -227,6 +227,9 @@ def time_full_steps(n, planar, linear_solver, steps=4, dt=0.5, stokes=10.0):
 
     from ase_fluidbed import EffectiveStokesDynamics, StokesianCalculator
 
+    from _common import cholesky_unit
+
+    chol_before = cholesky_unit()
     atoms = full_step_atoms(n, planar)
     atoms.calc = StokesianCalculator(flow=0.3, preset="fast", linear_solver=linear_solver,
                                      matrix_free_above=None)
@@ -240,6 +243,9 @@ def time_full_steps(n, planar, linear_solver, steps=4, dt=0.5, stokes=10.0):
                                                    "collisions")})
     later = parts[1:] or parts
     solver = atoms.calc.solver
+    # the unit timed around the steps in this process: a shared machine's speed drifts
+    # between processes, and a ratio is only as good as its unit's conditions
+    chol = 0.5 * (chol_before + cholesky_unit())
     return dict(n=n, planar=planar, n_total=len(atoms), linear_solver=linear_solver, dt=dt,
                 steps=steps, first_step_s=walls[0],
                 step_s=float(np.median(walls[1:] or walls)),
@@ -248,7 +254,9 @@ def time_full_steps(n, planar, linear_solver, steps=4, dt=0.5, stokes=10.0):
                 collisions=int(sum(p["collisions"] for p in parts)),
                 iterations_per_solve=(solver.cg_iterations / max(1, solver.solves)
                                       if linear_solver == "matrix_free" else None),
-                max_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20)
+                max_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
+                cholesky_798_s=chol,
+                step_per_cholesky=float(np.median(walls[1:] or walls)) / chol)
 
 
 def full_step_row(n, planar, linear_solver, steps, timeout):
@@ -290,11 +298,10 @@ def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
             solvers = ["matrix_free"] + (["mixed"] if nc * n_total <= dense_max else [])
             for solver in solvers:
                 r = full_step_row(n, planar, solver, steps, timeout)
-                if "error" not in r:
-                    r["step_per_cholesky"] = r["step_s"] / chol
                 rows.append(r)
                 text = r.get("error") or (
-                    f"step {r['step_s']:.3g} s = {r['step_per_cholesky']:.3g} Cholesky "
+                    f"step {r['step_s']:.3g} s = {r['step_per_cholesky']:.3g} Cholesky of "
+                    f"{r['cholesky_798_s'] * 1e3:.2f} ms "
                     f"(hydro {r['hydro_s']:.3g}, collisions {r['collisions_s']:.3g}; first "
                     f"{r['first_step_s']:.3g} s), {r['max_rss_gib']:.2f} GiB"
                     + (f", {r['iterations_per_solve']:.1f} GMRES its/solve"
@@ -303,13 +310,19 @@ def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
                       flush=True)
     mf = [r for r in rows if r["linear_solver"] == "matrix_free" and not r["planar"]
           and "error" not in r]
-    growth = None
+    growth = growth_from = None
     if len(mf) >= 2:
-        a, b = mf[0], mf[-1]
-        growth = float(np.log(b["step_s"] / a["step_s"]) / np.log(b["n"] / a["n"]))
+        # the issue's range starts at 2000 where measured; in Cholesky units (each child's
+        # own), so a drift of the machine between the two sizes does not enter
+        start = [r for r in mf if r["n"] >= 2000] or mf
+        a, b = (start[0] if len(start) >= 2 else mf[0]), mf[-1]
+        growth = float(np.log(b["step_per_cholesky"] / a["step_per_cholesky"])
+                       / np.log(b["n"] / a["n"]))
+        growth_from = a["n"]
         print(f"matrix-free full step grows like N^{growth:.2f} from N = {a['n']} to {b['n']}")
     return dict(rows=rows, growth_exponent=growth,
-                growth_range=[mf[0]["n"], mf[-1]["n"]] if growth is not None else None)
+                growth_range=[growth_from, mf[-1]["n"]] if growth is not None else None,
+                parent_cholesky_798_s=chol)
 
 
 def main():
@@ -354,6 +367,7 @@ def main():
         payload = json.loads(path.read_text()) if path.exists() else {}
         payload["full_steps"] = dict(machine=machine(), cholesky_798_s=chol, **(full or {}))
         save("bench_scaling", payload)
+        plot_full_steps(full)
         return
     rows = []
     scenes = [("paper bed (planar)", *paper_scene())]
@@ -404,6 +418,8 @@ def main():
         payload["full_steps"] = dict(machine=machine(), cholesky_798_s=chol, **full)
     save("bench_scaling", payload)
     plot(payload)
+    if full is not None:
+        plot_full_steps(full)
 
 
 def plot(payload):
@@ -436,6 +452,46 @@ def plot(payload):
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(RESULTS / "bench_scaling.png", dpi=120)
+    plt.close(fig)
+
+
+#: issue 17's bounds on a whole step, in Cholesky(798) units: (3D or planar, N, bound)
+STEP_TARGETS = ((False, 4000, 400.0), (False, 10000, 1500.0), (True, 4096, 150.0))
+
+
+def plot_full_steps(full):
+    """Whole steps against N (matrix-free and dense, 3D and planar) with the issue's bounds:
+    ``results/bench_scaling_full_steps.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from _common import RESULTS
+
+    rows = [r for r in full["rows"] if "error" not in r]
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    styles = {("matrix_free", False): ("o-", "C0", "3D, matrix-free"),
+              ("mixed", False): ("o--", "C0", "3D, dense"),
+              ("matrix_free", True): ("s-", "C1", "planar, matrix-free"),
+              ("mixed", True): ("s--", "C1", "planar, dense")}
+    for (solver, planar), (fmt, color, label) in styles.items():
+        sel = [r for r in rows if r["linear_solver"] == solver and r["planar"] == planar]
+        if sel:
+            ax.loglog([r["n"] for r in sel], [r["step_per_cholesky"] for r in sel], fmt,
+                      color=color, label=label)
+    for planar, n, bound in STEP_TARGETS:
+        ax.plot([n], [bound], "v", color="C1" if planar else "C0", mfc="none", ms=9)
+    ax.plot([], [], "kv", mfc="none", label="issue 17 bound")
+    if full.get("growth_exponent") is not None:
+        ax.set_title(f"one whole step (fast preset, dt 0.5); 3D matrix-free ~ "
+                     f"N^{full['growth_exponent']:.2f} from {full['growth_range'][0]}",
+                     fontsize=9)
+    ax.set_xlabel("N mobile spheres (3D: phi 0.3; planar: wide paper bed)")
+    ax.set_ylabel("seconds / Cholesky(798), one thread")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(RESULTS / "bench_scaling_full_steps.png", dpi=120)
     plt.close(fig)
 
 

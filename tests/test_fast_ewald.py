@@ -70,6 +70,11 @@ def test_planar_product_matches_the_direct_planar_sum(planar, backend, tol):
     op = FastEwaldMobility(PLANAR_CELL, tol, components=(0, 2), backend=backend, n=len(pos))
     err = np.abs(op.matvec(pos, f) - ref).max() / np.abs(ref).max()
     assert err <= tol, err
+    # the y images of a pair are one entry (their (x, z) separations are the same)
+    p = op.pairs
+    entries = set(zip(p.ii.tolist(), p.jj.tolist(), np.round(p.rv[:, 0], 9).tolist(),
+                      np.round(p.rv[:, 2], 9).tolist()))
+    assert len(entries) == p.ii.size and np.all(p.rv[:, 1] == 0.0)
 
 
 def test_planar_operator_is_the_spatial_one_restricted():

@@ -302,7 +302,8 @@ class FastEwaldMobility:
         pos = np.array(positions, float)
         if self.planar and np.ptp(pos[:, 1]) > 1e-9 * max(1.0, np.abs(pos[:, 1]).max()):
             raise ValueError("a planar (0, 2) operator needs all spheres at one y")
-        self.pairs = real_space_pairs(pos, self.params.cell, self.params.xi, self.params.r_cut)
+        self.pairs = real_space_pairs(pos, self.params.cell, self.params.xi, self.params.r_cut,
+                                      planar=self.planar)
         self.nufft.set_points(pos[:, list(_axes(self.components))])
         self._pos = pos
 

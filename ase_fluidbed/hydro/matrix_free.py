@@ -71,6 +71,11 @@ DEFAULT_LONG_WAVE = 0.5
 #: Largest rank of that correction (the modes of smallest |k| first): its basis is a dense
 #: ``(nc N, rank)`` array and costs ``rank`` sparse solves per factorization.
 LONG_WAVE_MAX_RANK = 600
+#: The same for planar scenes.  Its set-up costs ``N rank^2``: measured on the wide bed of
+#: 4096 + 160 spheres (fast preset, whole steps), rank 600 / 300 / 200 take 26 / 32 / 37
+#: GMRES iterations and 2.3 / 1.3 / 1.3 s a step; 3D beds of 4000 and 10^4 spheres step
+#: as fast at 600 as at 300 (19 / 19 and 21 / 27 iterations).
+LONG_WAVE_MAX_RANK_PLANAR = 300
 #: Largest number of fixed-sphere unknowns whose dense mobility the preconditioner factors
 #: (5000: a 200 MB matrix, factored once per trajectory); above it ``m0 I`` is used.
 FIXED_DENSE_MAX = 5000
@@ -370,8 +375,8 @@ def long_wave_basis(positions, cell, xi, k_max, components=(0, 1, 2)):
     xi : float
         Ewald splitting parameter [1/a].
     k_max : float
-        Largest wavenumber kept [1/a] (at most :data:`LONG_WAVE_MAX_RANK` columns, the
-        smallest ``|k|`` first).
+        Largest wavenumber kept [1/a] (at most :data:`LONG_WAVE_MAX_RANK` columns, planar
+        :data:`LONG_WAVE_MAX_RANK_PLANAR`, the smallest ``|k|`` first).
     components : tuple of int
 
     Returns
@@ -389,33 +394,35 @@ def long_wave_basis(positions, cell, xi, k_max, components=(0, 1, 2)):
     k = _kvectors(tuple(map(float, lengths)), float(k_max))
     if nc == 2:
         k = k[k[:, 1] == 0.0]
-    k = k[np.argsort(np.einsum("ij,ij->i", k, k), kind="stable")][:LONG_WAVE_MAX_RANK // (2 * nc)]
+    cap = LONG_WAVE_MAX_RANK_PLANAR if nc == 2 else LONG_WAVE_MAX_RANK
+    k = k[np.argsort(np.einsum("ij,ij->i", k, k), kind="stable")][:cap // (2 * nc)]
     n = positions.shape[0]
     if not k.shape[0]:
         return np.zeros((nc * n, 0)), np.zeros((0, 0))
-    weights = []
-    for kv in k:
-        if nc == 2:  # the k_y-summed multiplier at this in-plane mode
-            w = np.zeros((2, 2))
-            q_max = int(k_max * lengths[1] / (2 * np.pi)) + 8
-            for q in range(-q_max, q_max + 1):
-                kk = kv + np.array([0.0, 2 * np.pi * q / lengths[1], 0.0])
-                k2 = kk @ kk
-                w += reciprocal_weight(k2, xi, float(np.prod(lengths))) * (
-                    np.eye(3) - np.outer(kk, kk) / k2)[np.ix_(comps, comps)]
-        else:
-            k2 = kv @ kv
-            w = reciprocal_weight(k2, xi, float(np.prod(lengths))) * (
-                np.eye(3) - np.outer(kv, kv) / k2)
-        weights += [2.0 * w, 2.0 * w]  # the cos and the sin block
-    from scipy.linalg import block_diag
-
+    volume = float(np.prod(lengths))
+    if nc == 2:  # the k_y-summed multiplier at each in-plane mode
+        q_max = int(k_max * lengths[1] / (2 * np.pi)) + 8
+        kk = k[:, None, :] + (2 * np.pi / lengths[1]) * np.arange(-q_max, q_max + 1)[
+            None, :, None] * np.array([0.0, 1.0, 0.0])
+    else:
+        kk = k[:, None, :]
+    k2 = np.einsum("kqi,kqi->kq", kk, kk)
+    proj = np.eye(3) - kk[..., :, None] * kk[..., None, :] / k2[..., None, None]
+    w = np.einsum("kq,kqab->kab", reciprocal_weight(k2, xi, volume),
+                  proj[..., comps, :][..., :, comps])
+    # the cos and the sin block of each mode, each 2 m(k) (I - khat khat): block diagonal
+    blocks = np.repeat(2.0 * w, 2, axis=0)
+    c = np.zeros((blocks.shape[0] * nc,) * 2)
+    for a in range(nc):
+        for b in range(nc):
+            c[np.arange(blocks.shape[0]) * nc + a, np.arange(blocks.shape[0]) * nc + b] = \
+                blocks[:, a, b]
     phase = positions @ k.T
     u = np.zeros((n, nc, k.shape[0], 2, nc))
     for a in range(nc):
         u[:, a, :, 0, a] = np.cos(phase)
         u[:, a, :, 1, a] = np.sin(phase)
-    return u.reshape(nc * n, -1), block_diag(*weights)
+    return u.reshape(nc * n, -1), c
 
 
 @accepts_aliases(MATRIX_FREE_ALIASES, "matrix_free_terminal_velocities")

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from ..geometry.periodic import kdtree_pairs
+from ..geometry.periodic import kdtree_pairs, neighbour_pairs
 from .ewald import real_space_pair, self_mobility
 from .pairs import pairs_within
 
@@ -66,7 +66,7 @@ def _pair_coefficients(rv, xi, rc2):
     return f, g
 
 
-def real_space_pairs(positions, cell, xi, r_cut):
+def real_space_pairs(positions, cell, xi, r_cut, *, planar=False):
     """Find the real-space pairs and evaluate their Ewald coefficients (Beenakker eq. 6).
 
     Parameters
@@ -79,6 +79,12 @@ def real_space_pairs(positions, cell, xi, r_cut):
         Ewald splitting parameter [1/a].
     r_cut : float
         Real-space cutoff [a]; pairs closer than 2 (overlaps) are kept whatever ``r_cut``.
+    planar : bool
+        All spheres at one ``y`` and only the ``(x, z)`` components applied: the images of
+        a pair that differ only along ``y`` share their ``(x, z)`` separation, so their
+        coefficients are summed into one entry (:func:`_merge_y_images`).  In the paper's
+        ``L_y = 2`` a neighbour within 7 a has ~7 such images: the sweep gets as many
+        times shorter.
 
     Returns
     -------
@@ -87,12 +93,33 @@ def real_space_pairs(positions, cell, xi, r_cut):
     pos = np.ascontiguousarray(positions, float)
     reach = max(float(r_cut), 2.0)
     lengths = np.asarray(cell, float)
-    if np.all(lengths > 2.0 * reach):  # minimum images only: the tree is the fast search
+    if planar:
+        ii, jj, rv, image = neighbour_pairs(pos, lengths, reach, self_images=True)
+    elif np.all(lengths > 2.0 * reach):  # minimum images only: the tree is the fast search
         ii, jj, rv, _ = kdtree_pairs(pos, lengths, reach)
     else:
         ii, jj, rv = pairs_within(pos, cell, reach, self_images=True)
     f, g = _pair_coefficients(rv, float(xi), float(r_cut) ** 2)
+    if planar:
+        ii, jj, rv, f, g = _merge_y_images(ii, jj, rv, image, f, g, pos.shape[0])
     return RealSpacePairs(ii, jj, rv, f, g, float(self_mobility(xi)), pos.shape[0])
+
+
+def _merge_y_images(ii, jj, rv, image, f, g, n):
+    """One entry per ``(i, j, image_x, image_z)``: ``F`` and ``G / r^2`` summed over the
+    ``y`` images, the separation's ``y`` set to 0.  Exact for the ``(x, z)`` block, where
+    every image contributes ``F I + (G / r^2) r r`` with the same ``(r_x, r_z)``."""
+    if not ii.size:
+        return ii, jj, rv, f, g
+    ix, iz = image[:, 0], image[:, 2]
+    span = int(max(np.abs(ix).max(), np.abs(iz).max())) * 2 + 1
+    key = ((ii * n + jj) * span + (ix + span // 2)) * span + (iz + span // 2)
+    uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    rv1 = rv[first].copy()
+    rv1[:, 1] = 0.0
+    return (ii[first], jj[first], rv1, np.bincount(inv, f, uniq.size),
+            np.bincount(inv, g, uniq.size))
 
 
 @nb.njit(cache=True)
