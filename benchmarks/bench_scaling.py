@@ -467,7 +467,7 @@ def plot_full_steps(full):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from _common import RESULTS
+    from _common import save_figure
 
     rows = [r for r in full["rows"] if "error" not in r]
     fig, ax = plt.subplots(figsize=(6, 4.2))
@@ -490,8 +490,7 @@ def plot_full_steps(full):
     ax.set_xlabel("N mobile spheres (3D: phi 0.3; planar: wide paper bed)")
     ax.set_ylabel("seconds / Cholesky(798), one thread")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(RESULTS / "bench_scaling_full_steps.png", dpi=120)
+    save_figure(fig, "bench_scaling_full_steps", dpi=120)
     plt.close(fig)
 
 

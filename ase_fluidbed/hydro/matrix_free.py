@@ -46,12 +46,16 @@ Schultz 1986) with the preconditioner of the same equations at an approximate mo
 The stiff modes of ``R_lub`` (relative motion of nearly touching pairs, mobility
 ``1 - m(2)``: 0.375 along and 0.5625 across the line of centres) are inverted exactly at
 ``M ~ m0 I``, ``m0 = 0.5``, so the iteration count does not grow with ``1 / min_gap``.
-Measured (GMRES to 1e-6, ``benchmarks/bench_matrix_free.py``, iteration counts): 3D
-phi = 0.3, N = 500 / 1000: 33 / 43 with ``M~ = m0 I`` and the dense ``M_FF`` (53 at
-N = 2000), 13 / 15 with the defaults (``long_wave`` 1.0, ``fixed_block="self"``); at
-N = 1000 and phi = 0.1 / 0.45: 9 / 14 (15 / 42 before).  Planar beds (area fraction 0.4):
-N = 2000: 218 before, 25 now; N = 4256: 35.  Above ~4000 3D spheres the rank cap keeps
-only the modes below ~0.6/a, so the band between the cap and ``long_wave`` is left to GMRES.
+Pairs farther apart than ``prune`` = 2.1 a (gap 0.1 a) are soft enough for GMRES: they
+cost no iterations and, kept, fill the factor (:data:`.near_field.DEFAULT_PRUNE`).
+Measured (``benchmarks/bench_matrix_free.py``, Ewald tolerance 1e-6, GMRES to 1e-7, the
+defaults; ``results/bench_matrix_free*.json``): 3D phi = 0.3, N = 1000 / 2000 / 4000 /
+8000 / 16000: 27 / 27 / 30 / 31 / 40 iterations; phi = 0.1: 13 / 15 / 17 and phi = 0.45
+(a jittered FCC lattice): 27 / 36 / 43 at N = 1000 / 2000 / 4000; planar beds (area
+fraction 0.4) of 1064 / 2128 / 4256 spheres: 22 / 28 / 34.  Without the long-wave term
+(``M~ = m0 I``) 3D phi = 0.3 took 43 at N = 1000 and 53 at 2000.  Above ~4000 3D spheres
+the rank cap keeps only the modes below ~0.6/a, so the band between the cap and
+``long_wave`` is left to GMRES, which is where the iterations still grow.
 """
 from __future__ import annotations
 
