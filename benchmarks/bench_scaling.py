@@ -308,21 +308,23 @@ def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
                        if r["iterations_per_solve"] is not None else ""))
                 print(f"full step, {'planar' if planar else '3D'} N = {n}, {solver}: {text}",
                       flush=True)
-    mf = [r for r in rows if r["linear_solver"] == "matrix_free" and not r["planar"]
-          and "error" not in r]
-    growth = growth_from = None
-    if len(mf) >= 2:
-        # the issue's range starts at 2000 where measured; in Cholesky units (each child's
-        # own), so a drift of the machine between the two sizes does not enter
-        start = [r for r in mf if r["n"] >= 2000] or mf
-        a, b = (start[0] if len(start) >= 2 else mf[0]), mf[-1]
-        growth = float(np.log(b["step_per_cholesky"] / a["step_per_cholesky"])
-                       / np.log(b["n"] / a["n"]))
-        growth_from = a["n"]
-        print(f"matrix-free full step grows like N^{growth:.2f} from N = {a['n']} to {b['n']}")
-    return dict(rows=rows, growth_exponent=growth,
-                growth_range=[growth_from, mf[-1]["n"]] if growth is not None else None,
-                parent_cholesky_798_s=chol)
+    return dict(rows=rows, **growth_of(rows), parent_cholesky_798_s=chol)
+
+
+def growth_of(rows):
+    """Growth exponent of the 3D matrix-free step in Cholesky units (each child's own, so a
+    drift of the machine between sizes does not enter), from N = 2000 (the issue's range)
+    where measured, to the largest N."""
+    mf = sorted((r for r in rows if r["linear_solver"] == "matrix_free" and not r["planar"]
+                 and "error" not in r), key=lambda r: r["n"])
+    if len(mf) < 2:
+        return dict(growth_exponent=None, growth_range=None)
+    start = [r for r in mf if r["n"] >= 2000]
+    a, b = (start[0] if len(start) >= 2 else mf[0]), mf[-1]
+    growth = float(np.log(b["step_per_cholesky"] / a["step_per_cholesky"])
+                   / np.log(b["n"] / a["n"]))
+    print(f"matrix-free full step grows like N^{growth:.2f} from N = {a['n']} to {b['n']}")
+    return dict(growth_exponent=growth, growth_range=[a["n"], b["n"]])
 
 
 def main():
@@ -349,6 +351,9 @@ def main():
     ap.add_argument("--step-timeout", type=float, default=1200.0)
     ap.add_argument("--only-full-steps", action="store_true",
                     help="skip the parts and the products (keep their stored results)")
+    ap.add_argument("--add", action="store_true",
+                    help="with --only-full-steps: add these sizes to the stored full steps "
+                         "(a size and solver timed again replaces its row)")
     args = ap.parse_args()
     chol = cholesky_unit()
     print(f"one 798x798 Cholesky: {chol * 1e3:.2f} ms (median)")
@@ -365,6 +370,12 @@ def main():
 
         path = RESULTS / "bench_scaling.json"
         payload = json.loads(path.read_text()) if path.exists() else {}
+        if args.add and "full_steps" in payload:  # keep the stored rows of other sizes
+            new = {(r["n"], r["planar"], r["linear_solver"]) for r in full["rows"]}
+            kept = [r for r in payload["full_steps"]["rows"]
+                    if (r["n"], r["planar"], r["linear_solver"]) not in new]
+            rows = sorted(kept + full["rows"], key=lambda r: (r["planar"], r["n"]))
+            full = dict(full, rows=rows, **growth_of(rows))
         payload["full_steps"] = dict(machine=machine(), cholesky_798_s=chol, **(full or {}))
         save("bench_scaling", payload)
         plot_full_steps(full)

@@ -75,7 +75,9 @@ def fluidization_point(flow, stokes=10.0, *, total_time=200.0, t_start=100.0,
     if not 0 <= t_start < total_time:
         raise ValueError(f"need 0 <= t_start < total_time, got {t_start!r}, {total_time!r}")
     atoms = paper_bed(seed) if atoms is None else atoms.copy()
-    atoms.calc = StokesianCalculator(flow=float(flow), preset=preset)
+    # the pressure drop is a force: the dense path at every size (the matrix-free one
+    # gives terminal velocities only)
+    atoms.calc = StokesianCalculator(flow=float(flow), preset=preset, matrix_free_above=None)
     dyn = EffectiveStokesDynamics(atoms, stokes=float(stokes))
     fixed = fixed_mask(atoms)
     mob = ~fixed

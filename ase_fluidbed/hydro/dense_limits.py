@@ -9,19 +9,19 @@ from __future__ import annotations
 
 import os
 
-MATRIX_FREE_CROSSOVER = 3400
+MATRIX_FREE_CROSSOVER = 1500
 """Solved unknowns ``nc N`` (3N in 3D, 2N planar) from which
 :class:`~.resistance.TerminalVelocitySolver` takes the matrix-free path by itself.
 
 Measured (``benchmarks/bench_scaling.py --full-steps``, whole steps of the fast preset at
-u = 0.3, St = 10, one thread, in ratios to a Cholesky(798) timed in the same run): planar
-beds of 1064 spheres (2128 unknowns) step in 42 Cholesky densely against 87 matrix-free,
-of 2128 spheres (4256 unknowns) in 267 against 193; the two costs grow like N^2.7 and
-N^1.1 there and cross near 3400 unknowns.  3D beds (phi = 0.3) cross earlier: at N = 1000
-(3000 unknowns) the matrix-free step is already 2.1x faster (98 against 207 Cholesky),
-at N = 2000 3.5x.  One threshold for both keeps small 3D problems (<= 1133 spheres) on
-the dense path, which also gives forces (the matrix-free path gives terminal velocities
-only)."""
+u = 0.3, St = 10, one thread, in ratios to a Cholesky(798) timed in the same process;
+``results/bench_scaling.json``), matrix-free against dense: planar wide paper beds of
+266 / 532 / 798 / 1064 spheres (532 / 1064 / 1596 / 2128 unknowns) 5.9 / 8.7 / 15.8 / 18.3
+against 1.7 / 7.0 / 19.1 / 34.6; 3D beds (phi = 0.3) of 500 / 1000 spheres (1500 / 3000
+unknowns) 19 / 43 against 38 / 193.  The two cross between 1064 and 1596 unknowns in
+planar beds and below 1500 in 3D; the paper's bed (532 unknowns) stays dense.  The dense
+path also gives forces (the matrix-free path terminal velocities only), so what needs
+forces (:func:`~ase_fluidbed.analysis.fluidization.fluidization_point`) asks for it."""
 
 MATRIX_FREE_GMRES_TOL = 1e-7
 """Loosest GMRES tolerance of the matrix-free path in :class:`~.resistance.TerminalVelocitySolver`

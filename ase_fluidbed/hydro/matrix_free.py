@@ -52,7 +52,7 @@ Measured (``benchmarks/bench_matrix_free.py``, Ewald tolerance 1e-6, GMRES to 1e
 defaults; ``results/bench_matrix_free*.json``): 3D phi = 0.3, N = 1000 / 2000 / 4000 /
 8000 / 16000: 27 / 27 / 30 / 31 / 40 iterations; phi = 0.1: 13 / 15 / 17 and phi = 0.45
 (a jittered FCC lattice): 27 / 36 / 43 at N = 1000 / 2000 / 4000; planar beds (area
-fraction 0.4) of 1064 / 2128 / 4256 spheres: 22 / 28 / 34.  Without the long-wave term
+fraction 0.4) of 1064 / 2128 / 4256 spheres: 24 / 32 / 40 (rank 300; 22 / 28 / 34 at 600).  Without the long-wave term
 (``M~ = m0 I``) 3D phi = 0.3 took 43 at N = 1000 and 53 at 2000.  Above ~4000 3D spheres
 the rank cap keeps only the modes below ~0.6/a, so the band between the cap and
 ``long_wave`` is left to GMRES, which is where the iterations still grow.
