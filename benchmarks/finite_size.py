@@ -231,7 +231,15 @@ def main(argv=None):
                   f"skipped, {res.failed} failed", flush=True)
     widths = sorted(w for w in set(PLAN) | set(args.widths)
                     if (point_dir(w, args.out) / "summary.csv").exists())
-    rows = [width_row(w, args.blocks, args.out) for w in widths]
+    rows = []
+    for w in widths:
+        ok = [st == "ok" for st in read_table(point_dir(w, args.out) / "summary.csv")
+              .get("status", ["ok"])]
+        if any(ok):
+            rows.append(width_row(w, args.blocks, args.out))
+        else:  # e.g. its one run failed: see failures.json there; a rerun retries it
+            print(f"L_x = {w * PAPER_CELL[0]:g}: no finished point (failures.json in "
+                  f"{point_dir(w, args.out)}); left out of the table", flush=True)
     if not rows:
         print("no finished points")
         return 1
