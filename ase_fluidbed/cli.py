@@ -136,7 +136,8 @@ def _print_si(system, flow, stokes, atoms=None):
         from .calculator import StokesianCalculator
 
         probe = atoms.copy()
-        probe.calc = StokesianCalculator(flow=flow, preset="paper")
+        # the resistance matrix is the dense path's, at any size
+        probe.calc = StokesianCalculator(flow=flow, preset="paper", matrix_free_above=None)
         r = probe.calc.mean_self_resistance(probe)
         print(f"  appendix eq. st-mean: <R_c> of the starting bed = {r:.4g}, St_0/<R_c> = "
               f"{system.effective_stokes(r):.3g} (set by the lubrication cut-off min_gap "

@@ -238,8 +238,9 @@ def main(argv=None):
         if any(ok):
             rows.append(width_row(w, args.blocks, args.out))
         else:  # e.g. its one run failed: see failures.json there; a rerun retries it
-            print(f"L_x = {w * PAPER_CELL[0]:g}: no finished point (failures.json in "
-                  f"{point_dir(w, args.out)}); left out of the table", flush=True)
+            print(f"L_x = {w * PAPER_CELL[0]:g}: no finished point (the run writes why to "
+                  f"failures.json in {point_dir(w, args.out)}); left out of the table",
+                  flush=True)
     if not rows:
         print("no finished points")
         return 1

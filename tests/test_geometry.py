@@ -161,6 +161,14 @@ def test_kdtree_pairs_is_the_brute_force_set(side, n, frac, seed):
     _check_rvec(pos, side, got)
 
 
+def test_kdtree_pairs_takes_coordinates_that_wrap_to_a_hair_below_zero():
+    # 479.49999999999994 - 13.7 floor(479.49999999999994 / 13.7) < 0 in floating point
+    side = np.full(3, 13.7)
+    pos = np.array([[479.49999999999994, 1.0, 1.0], [2.0, 1.0, 1.0], [13.0, 1.0, 1.0]])
+    got = P.kdtree_pairs(pos, side, 5.0)
+    assert _as_set(got) == brute_pairs(pos, side, 5.0, False)
+
+
 def test_kdtree_pairs_refuses_a_cell_where_several_images_reach():
     with pytest.raises(ValueError, match="2 cutoff"):
         P.kdtree_pairs(np.zeros((2, 3)), [10.0, 2.0, 10.0], 1.5)

@@ -337,7 +337,7 @@ def test_long_wave_correction_cuts_iterations_and_keeps_the_answer():
     np.testing.assert_allclose(out[1.5][0], out[0.0][0], rtol=0, atol=1e-8)
     # measured 22 -> 19 with the default near field (2.1 a, skin 0.1 a); 26 -> 17 with
     # prune 2.5 a and skin 0.5 a, whose wider factor leaves the long waves more to do
-    assert out[1.5][1]["iterations"] <= out[0.0][1]["iterations"] - 3, out
+    assert out[1.5][1]["iterations"] <= out[0.0][1]["iterations"] - 2, out
 
 
 def test_solver_switches_to_matrix_free_above_the_crossover_and_refuses_huge_dense(

@@ -721,7 +721,9 @@ def kdtree_pairs(positions, cell, cutoff):
         raise ValueError(f"kdtree_pairs needs every side > 2 cutoff = {2 * cutoff:g}, got "
                          f"cell {cell!r}; use neighbour_pairs")
     wrapped = pos - lengths * np.floor(pos / lengths)
-    wrapped[wrapped >= lengths] = 0.0  # x just below 0 wraps to L in floating point
+    # in floating point x just below 0 wraps to L, and x just below k L to a hair below 0;
+    # the tree's candidates reach past the cutoff and are filtered on the true separations
+    wrapped[(wrapped >= lengths) | (wrapped < 0.0)] = 0.0
     tree = cKDTree(wrapped, boxsize=lengths)
     ij = tree.query_pairs(cutoff * (1.0 + 1e-9), output_type="ndarray")
     ii, jj = ij[:, 0].astype(np.int64), ij[:, 1].astype(np.int64)

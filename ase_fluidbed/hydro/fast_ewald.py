@@ -166,7 +166,9 @@ def fast_ewald_parameters(cell, tol=1e-6, components=(0, 1, 2), backend="auto", 
         lengths[0] * lengths[2])
     best = None
     # up to xi = 4/a (r_cut ~ 1 a at tol 1e-6) whatever the cell: a wide planar cell has a
-    # large area scale but its real-space pairs also count the many short-side images
+    # large area scale but its pair search visits the many short-side images.  (The sweep
+    # of a product has the y images merged, ~5x fewer entries at L_y = 2, which the model
+    # does not count: it leans to smaller r_cut than the product alone would.)
     for x in np.geomspace(0.3 / vol13, max(60.0 / vol13, 4.0), 121):
         rc, kc = _cutoffs(float(x), float(tol), lengths)
         if r_cut is not None:

@@ -201,7 +201,8 @@ class HydroSolution:
             raise NotImplementedError(
                 "forces need the resistance matrix, which the matrix-free solve "
                 "(linear_solver='matrix_free') never forms; it gives terminal velocities "
-                "only (what the dynamics uses). Use another linear_solver for forces.")
+                "only (what the dynamics uses). For forces use another linear_solver and, above "
+                "the crossover, matrix_free_above=None.")
         u = np.asarray(velocities, float).reshape(-1, 3)
         n = u.shape[0]
         comps = list(self.components)
