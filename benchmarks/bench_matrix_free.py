@@ -77,7 +77,8 @@ def run_one(n, phi, args, chol):
     t0 = time.perf_counter()
     solver = MatrixFreeSolver(cell, components=comps, ewald_tol=args.tol, n=n,
                               backend=args.backend, solve_rtol=args.gmres_tol, prune=args.prune,
-                              prune_skin=args.prune_skin, fixed_block=args.fixed_block, long_wave=args.long_wave, **KNOBS)
+                              prune_skin=args.prune_skin, fixed_block=args.fixed_block,
+                              long_wave=args.long_wave, **KNOBS)
     v, info = solver.solve(pos, fixed, flow=FLOW)
     t_mf = time.perf_counter() - t0
     row = dict(n=n, phi=phi, long_wave=args.long_wave, fixed_block=args.fixed_block, grid=list(solver.operator.params.modes),
@@ -135,7 +136,8 @@ def main():
     name = args.out or ("bench_matrix_free_planar" if args.planar else "bench_matrix_free")
     save(name, dict(machine=machine(), cholesky_798_s=chol, flow=FLOW, knobs=KNOBS,
                     tol=args.tol, gmres_tol=args.gmres_tol, prune=args.prune,
-                    prune_skin=args.prune_skin, fixed_block=args.fixed_block, planar=args.planar, rows=rows))
+                    prune_skin=args.prune_skin, fixed_block=args.fixed_block,
+                    planar=args.planar, rows=rows))
 
 
 if __name__ == "__main__":

@@ -246,17 +246,17 @@ def time_full_steps(n, planar, linear_solver, steps=4, dt=0.5, stokes=10.0):
     # the unit timed around the steps in this process: a shared machine's speed drifts
     # between processes, and a ratio is only as good as its unit's conditions
     chol = 0.5 * (chol_before + cholesky_unit())
+    step = float(np.median(walls[1:] or walls))
     return dict(n=n, planar=planar, n_total=len(atoms), linear_solver=linear_solver, dt=dt,
                 steps=steps, first_step_s=walls[0],
-                step_s=float(np.median(walls[1:] or walls)),
+                step_s=step,
                 hydro_s=float(np.median([p["seconds_hydro"] for p in later])),
                 collisions_s=float(np.median([p["seconds_collisions"] for p in later])),
                 collisions=int(sum(p["collisions"] for p in parts)),
                 iterations_per_solve=(solver.cg_iterations / max(1, solver.solves)
                                       if linear_solver == "matrix_free" else None),
                 max_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
-                cholesky_798_s=chol,
-                step_per_cholesky=float(np.median(walls[1:] or walls)) / chol)
+                cholesky_798_s=chol, step_per_cholesky=step / chol)
 
 
 def full_step_row(n, planar, linear_solver, steps, timeout):

@@ -112,10 +112,13 @@ def _whole_window_bubbles(width, root=None):
 
 
 def width_row(width, n_blocks, root=None):
-    """One row of the table: per-sphere observables of one width, with errors."""
+    """One row of the table: per-sphere observables of one width, with errors (None when
+    the width has no finished point)."""
     table = read_table(point_dir(width, root) / "summary.csv")
-    agg = aggregate_points(table)
     ok = np.asarray(table.get("status", ["ok"] * len(table["flow"])), object) == "ok"
+    if not ok.any():
+        return None
+    agg = aggregate_points(table)
     n_mobile = width * PAPER_N_MOBILE
     row = dict(width=width, L_x=width * PAPER_CELL[0], n_mobile=n_mobile,
                n_seeds=int(agg["n_seeds"][0]),
@@ -233,10 +236,9 @@ def main(argv=None):
                     if (point_dir(w, args.out) / "summary.csv").exists())
     rows = []
     for w in widths:
-        ok = [st == "ok" for st in read_table(point_dir(w, args.out) / "summary.csv")
-              .get("status", ["ok"])]
-        if any(ok):
-            rows.append(width_row(w, args.blocks, args.out))
+        row = width_row(w, args.blocks, args.out)
+        if row is not None:
+            rows.append(row)
         else:  # e.g. its one run failed: see failures.json there; a rerun retries it
             print(f"L_x = {w * PAPER_CELL[0]:g}: no finished point (the run writes why to "
                   f"failures.json in {point_dir(w, args.out)}); left out of the table",

@@ -52,8 +52,9 @@ Measured (``benchmarks/bench_matrix_free.py``, Ewald tolerance 1e-6, GMRES to 1e
 defaults; ``results/bench_matrix_free*.json``): 3D phi = 0.3, N = 1000 / 2000 / 4000 /
 8000 / 16000: 27 / 27 / 30 / 31 / 40 iterations; phi = 0.1: 13 / 15 / 17 and phi = 0.45
 (a jittered FCC lattice): 27 / 36 / 43 at N = 1000 / 2000 / 4000; planar beds (area
-fraction 0.4) of 1064 / 2128 / 4256 spheres: 24 / 32 / 40 (rank 300; 22 / 28 / 34 at 600).  Without the long-wave term
-(``M~ = m0 I``) 3D phi = 0.3 took 43 at N = 1000 and 53 at 2000.  Above ~4000 3D spheres
+fraction 0.4) of 1064 / 2128 / 4256 spheres: 24 / 32 / 40 (rank 300; 22 / 28 / 34 at
+600).  Without the long-wave term (``M~ = m0 I``) 3D phi = 0.3 took 43 at N = 1000 and
+53 at 2000.  Above ~4000 3D spheres
 the rank cap keeps only the modes below ~0.6/a, so the band between the cap and
 ``long_wave`` is left to GMRES, which is where the iterations still grow.
 """
@@ -414,13 +415,10 @@ def long_wave_basis(positions, cell, xi, k_max, components=(0, 1, 2)):
     proj = np.eye(3) - kk[..., :, None] * kk[..., None, :] / k2[..., None, None]
     w = np.einsum("kq,kqab->kab", reciprocal_weight(k2, xi, volume),
                   proj[..., comps, :][..., :, comps])
-    # the cos and the sin block of each mode, each 2 m(k) (I - khat khat): block diagonal
-    blocks = np.repeat(2.0 * w, 2, axis=0)
-    c = np.zeros((blocks.shape[0] * nc,) * 2)
-    for a in range(nc):
-        for b in range(nc):
-            c[np.arange(blocks.shape[0]) * nc + a, np.arange(blocks.shape[0]) * nc + b] = \
-                blocks[:, a, b]
+    from scipy.linalg import block_diag
+
+    # the cos and the sin block of each mode, each 2 m(k) (I - khat khat)
+    c = block_diag(*np.repeat(2.0 * w, 2, axis=0))
     phase = positions @ k.T
     u = np.zeros((n, nc, k.shape[0], 2, nc))
     for a in range(nc):

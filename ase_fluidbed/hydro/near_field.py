@@ -33,10 +33,11 @@ from .pairs import VerletPairs
 DEFAULT_PRUNE = 2.1
 """Centre distance [a] of the pairs kept in the preconditioner (Fiore & Swan 2019 use ~2.1–2.5).
 
-Measured (``benchmarks/bench_matrix_free.py --prunes``, 3D phi = 0.3, N = 4000): 2.1 a with
-a 0.1 a skin gives the same GMRES iterations as 2.5 a with a 0.5 a skin (26 and 26) at a
-factor 65 times smaller (nnz(L) 5.2e4 against 3.3e6): pairs of gap > 0.1 a are soft enough
-for GMRES, and below ~2.2 a the pair graph no longer percolates, so the factor has no fill.
+Measured (``benchmarks/bench_matrix_free.py --prune --prune-skin``, 3D phi = 0.3,
+N = 4000): 2.1 a with a 0.1 a skin gives the same GMRES iterations as 2.5 a with a 0.5 a
+skin (26 and 26) at a factor 65 times smaller (nnz(L) 5.2e4 against 3.3e6): pairs of gap
+> 0.1 a are soft enough for GMRES, and below ~2.2 a the pair graph no longer percolates,
+so the factor has no fill.
 """
 
 DEFAULT_SKIN = 0.1
