@@ -9,9 +9,9 @@ backend of :mod:`ase_fluidbed.hydro.nufft` (finufft, ducc0, the own Gaussian gri
 * the error against the direct Ewald sum (``hydro.mobility_matrix`` at ``tol=1e-12``,
   up to ``--dense-max``) and the dense product's time (``M @ f``) where it is built;
 * with ``--scan``, the same product at each real-space cutoff of ``--r-cuts``: the
-  measured optimum against the model's choice.  ``--calibrate`` prints, per backend, the
-  ratio of the cost of one Fourier mode to that of one real-space pair measured here,
-  which is ``fast_ewald.MODE_COST_PER_PAIR``.
+  measured optimum against the model's choice.  ``--calibrate`` fits, per backend, the
+  cost of one Fourier mode relative to one real-space pair from the scanned products
+  (:func:`calibrate`): ``fast_ewald.MODE_COST_PER_PAIR`` (``_PLANAR`` with ``--planar``).
 
 All times are medians, also as ratios to a 798 x 798 Cholesky timed in the same run.
 Planar beds (``--planar``): the paper's cell widened, ``(34 k, 2, 100)`` with the
@@ -137,24 +137,37 @@ def main():
                    planar=args.planar, rows=rows)
     if args.calibrate:
         payload["mode_cost_per_pair"] = calibrate(rows)
-        print("MODE_COST_PER_PAIR measured:", payload["mode_cost_per_pair"])
+        name = "MODE_COST_PER_PAIR" + ("_PLANAR" if args.planar else "")
+        print(f"{name} measured:",
+              {b: round(v["ratio"], 2) for b, v in payload["mode_cost_per_pair"].items()})
     save(args.out, payload)
 
 
 def calibrate(rows):
-    """Cost of a mode (x log2 modes / 20, as in the model) over the cost of a pair."""
+    """Cost of a mode (x log2 modes / 20, as in the model) over the cost of a pair.
+
+    Every scanned product of a backend gives its reciprocal time ``t_k = s N + c_k X``
+    (spreading ``~ N``, independent of ``r_cut``; transforms ``X = (d - 1) K log2 K / 20``
+    for ``K`` modes in ``d`` dimensions) and its real-space time ``t_r = c_p P`` for ``P``
+    pair entries.  ``s`` and ``c_k`` are fitted by least squares in relative error (each
+    row divided by its ``t_k``), ``c_p`` is the median per entry; the ratio ``c_k / c_p`` is
+    ``fast_ewald.MODE_COST_PER_PAIR`` (``_PLANAR`` for planar beds).  Returns, per backend,
+    the ratio and the fitted costs [s].
+    """
     out = {}
     for b in rows[0]["backends"]:
-        ratios = []
+        design, per_pair = [], []
         for row in rows:
             for r in row["backends"][b].get("scan", [row["backends"][b]]):
                 n_modes = float(np.prod(r["modes"]))
-                per_pair = r["real_s"] / max(r["pairs"], 1)
-                dims = len(r["modes"])
-                per_mode = r["reciprocal_s"] / ((dims - 1) * n_modes
-                                                * math.log2(max(n_modes, 2)) / 20.0)
-                ratios.append(per_mode / per_pair)
-        out[b] = float(np.median(ratios))
+                x = (len(r["modes"]) - 1) * n_modes * math.log2(max(n_modes, 2)) / 20.0
+                design.append([row["n"] / r["reciprocal_s"], x / r["reciprocal_s"]])
+                per_pair.append(r["real_s"] / max(r["pairs"], 1))
+        (spread, per_mode), *_ = np.linalg.lstsq(np.array(design), np.ones(len(design)),
+                                                 rcond=None)
+        pair = float(np.median(per_pair))
+        out[b] = dict(ratio=float(per_mode / pair), spread_per_sphere_s=float(spread),
+                      mode_s=float(per_mode), pair_s=pair)
     return out
 
 

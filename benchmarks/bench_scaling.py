@@ -285,8 +285,13 @@ def full_step_row(n, planar, linear_solver, steps, timeout):
                     error=f"no result line in the child's output: {lines[-1:]}")
 
 
-def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
-    """Whole steps against N, matrix-free and (up to ``dense_max`` unknowns) dense."""
+def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol, repeats=1):
+    """Whole steps against N, matrix-free and (up to ``dense_max`` unknowns) dense.
+
+    With ``repeats > 1`` every matrix-free size is timed in that many fresh processes
+    (the dense ones once): its row keeps the median step in Cholesky units and every run's,
+    from which :func:`growth_of` gives the exponent's spread.
+    """
     from ase_fluidbed.scenes import PAPER_N_FIXED, PAPER_N_MOBILE
 
     rows = []
@@ -297,7 +302,17 @@ def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
             n_total = n + (n // PAPER_N_MOBILE) * PAPER_N_FIXED if planar else n
             solvers = ["matrix_free"] + (["mixed"] if nc * n_total <= dense_max else [])
             for solver in solvers:
-                r = full_step_row(n, planar, solver, steps, timeout)
+                runs = [full_step_row(n, planar, solver, steps, timeout)
+                        for _ in range(repeats if solver == "matrix_free" else 1)]
+                good = [r for r in runs if "error" not in r]
+                if good:
+                    ratios = [r["step_per_cholesky"] for r in good]
+                    r = dict(min(good, key=lambda q: abs(q["step_per_cholesky"]
+                                                         - float(np.median(ratios)))),
+                             step_per_cholesky=float(np.median(ratios)),
+                             step_per_cholesky_runs=ratios)
+                else:
+                    r = runs[0]
                 rows.append(r)
                 text = r.get("error") or (
                     f"step {r['step_s']:.3g} s = {r['step_per_cholesky']:.3g} Cholesky of "
@@ -305,26 +320,46 @@ def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol):
                     f"(hydro {r['hydro_s']:.3g}, collisions {r['collisions_s']:.3g}; first "
                     f"{r['first_step_s']:.3g} s), {r['max_rss_gib']:.2f} GiB"
                     + (f", {r['iterations_per_solve']:.1f} GMRES its/solve"
-                       if r["iterations_per_solve"] is not None else ""))
+                       if r["iterations_per_solve"] is not None else "")
+                    + (f"; runs {', '.join(f'{x:.0f}' for x in r['step_per_cholesky_runs'])}"
+                       if len(r.get("step_per_cholesky_runs", ())) > 1 else ""))
                 print(f"full step, {'planar' if planar else '3D'} N = {n}, {solver}: {text}",
                       flush=True)
-    return dict(rows=rows, **growth_of(rows), parent_cholesky_798_s=chol)
+    return dict(rows=rows, **growth_of(rows), parent_cholesky_798_s=chol, repeats=repeats)
 
 
 def growth_of(rows):
     """Growth exponent of the 3D matrix-free step in Cholesky units (each child's own, so a
     drift of the machine between sizes does not enter), from N = 2000 (the issue's range)
-    where measured, to the largest N."""
+    where measured, to the largest N; with repeated runs also its range over every pair of
+    runs of the two sizes (``growth_exponent_range``) and the bootstrap standard error of
+    the exponent of the medians (``growth_exponent_error``)."""
     mf = sorted((r for r in rows if r["linear_solver"] == "matrix_free" and not r["planar"]
                  and "error" not in r), key=lambda r: r["n"])
     if len(mf) < 2:
-        return dict(growth_exponent=None, growth_range=None)
+        return dict(growth_exponent=None, growth_range=None, growth_exponent_range=None,
+                    growth_exponent_error=None)
     start = [r for r in mf if r["n"] >= 2000]
     a, b = (start[0] if len(start) >= 2 else mf[0]), mf[-1]
-    growth = float(np.log(b["step_per_cholesky"] / a["step_per_cholesky"])
-                   / np.log(b["n"] / a["n"]))
-    print(f"matrix-free full step grows like N^{growth:.2f} from N = {a['n']} to {b['n']}")
-    return dict(growth_exponent=growth, growth_range=[a["n"], b["n"]])
+    span = np.log(b["n"] / a["n"])
+    growth = float(np.log(b["step_per_cholesky"] / a["step_per_cholesky"]) / span)
+    runs_a = a.get("step_per_cholesky_runs", [a["step_per_cholesky"]])
+    runs_b = b.get("step_per_cholesky_runs", [b["step_per_cholesky"]])
+    pairs = [np.log(y / x) / span for x in runs_a for y in runs_b]
+    spread = [float(min(pairs)), float(max(pairs))]
+    error = None
+    if len(pairs) > 1:  # bootstrap of the two medians over each size's runs
+        rng = np.random.default_rng(0)
+        boot = [np.log(np.median(rng.choice(runs_b, len(runs_b)))
+                       / np.median(rng.choice(runs_a, len(runs_a)))) / span
+                for _ in range(2000)]
+        error = float(np.std(boot))
+    print(f"matrix-free full step grows like N^{growth:.2f} from N = {a['n']} to {b['n']}"
+          + (f" (+- {error:.2f} bootstrap; runs pairwise {spread[0]:.2f} to {spread[1]:.2f})"
+             if error is not None else ""))
+    return dict(growth_exponent=growth, growth_range=[a["n"], b["n"]],
+                growth_exponent_range=spread if len(pairs) > 1 else None,
+                growth_exponent_error=error)
 
 
 def main():
@@ -348,6 +383,9 @@ def main():
     ap.add_argument("--dense-max", type=int, default=6000,
                     help="unknowns up to which the full steps are also timed densely")
     ap.add_argument("--steps", type=int, default=4, help="whole steps per size")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="fresh processes per matrix-free full-step size (median kept, the "
+                         "growth exponent's spread over the runs reported)")
     ap.add_argument("--step-timeout", type=float, default=1200.0)
     ap.add_argument("--only-full-steps", action="store_true",
                     help="skip the parts and the products (keep their stored results)")
@@ -359,8 +397,10 @@ def main():
     print(f"one 798x798 Cholesky: {chol * 1e3:.2f} ms (median)")
     full = None
     if args.full_steps or args.planar_full_steps:
+        if args.repeats < 1:
+            ap.error("--repeats must be at least 1")
         full = full_steps_section(args.full_steps, args.planar_full_steps, args.dense_max,
-                                  args.steps, args.step_timeout, chol)
+                                  args.steps, args.step_timeout, chol, args.repeats)
     if args.only_full_steps:
         import json
 
@@ -488,17 +528,24 @@ def plot_full_steps(full):
               ("mixed", True): ("s--", "C1", "planar, dense")}
     for (solver, planar), (fmt, color, label) in styles.items():
         sel = [r for r in rows if r["linear_solver"] == solver and r["planar"] == planar]
-        if sel:
-            ax.loglog([r["n"] for r in sel], [r["step_per_cholesky"] for r in sel], fmt,
-                      color=color, label=label)
+        if sel:  # the median and, where repeated, the fastest and slowest run
+            med = np.array([r["step_per_cholesky"] for r in sel])
+            runs = [r.get("step_per_cholesky_runs", [r["step_per_cholesky"]]) for r in sel]
+            err = np.array([med - [min(q) for q in runs], [max(q) for q in runs] - med])
+            ax.errorbar([r["n"] for r in sel], med, yerr=err, fmt=fmt, color=color,
+                        label=label, capsize=2)
     for planar, n, bound in STEP_TARGETS:
         ax.plot([n], [bound], "v", color="C1" if planar else "C0", mfc="none", ms=9)
     ax.plot([], [], "kv", mfc="none", label="issue 17 bound")
     if full.get("growth_exponent") is not None:
+        pm = (f" +- {full['growth_exponent_error']:.2f}"
+              if full.get("growth_exponent_error") is not None else "")
         ax.set_title(f"one whole step (fast preset, dt 0.5); 3D matrix-free ~ "
-                     f"N^{full['growth_exponent']:.2f} from {full['growth_range'][0]}",
+                     f"N^{full['growth_exponent']:.2f}{pm} from {full['growth_range'][0]}",
                      fontsize=9)
     ax.set_xlabel("N mobile spheres (3D: phi 0.3; planar: wide paper bed)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
     ax.set_ylabel("seconds / Cholesky(798), one thread")
     ax.legend(fontsize=7)
     save_figure(fig, "bench_scaling_full_steps", dpi=120)

@@ -161,11 +161,15 @@ def test_missing_library_fails_clearly_and_auto_falls_back(monkeypatch):
 
 
 def test_wide_planar_cell_splits_inside_the_searched_range():
-    """The issue's wide planar bed (4256 spheres in (544, 2, 100)): the real-space sum runs
-    over the many ``L_y = 2`` images, so the balanced ``xi`` is large on the scale of the
-    cell.  An ``xi`` range scaled by the cell alone capped it, at ``r_cut`` 14.9 a and a
-    product 4.5 times slower than at the modelled optimum, 7.4 a (fastest scanned: 7.8 a,
-    ``bench_fast_ewald.py --planar --scan``)."""
+    """The issue's wide planar bed (4256 spheres in (544, 2, 100)): the real-space search
+    runs over the many ``L_y = 2`` images, so the balanced ``xi`` is large on the scale of
+    the cell.  An ``xi`` range scaled by the cell alone capped it, at the range's end:
+    ``r_cut`` 14.9 a, a product 4.5 times slower than at the optimum.  Measured whole
+    solves (one bind and ~30 products, ``bench_fast_ewald.py --planar --scan``) are flat
+    within noise from 7 to 12 a; the model, with the cost of the bind, picks ~12 a."""
+    from ase_fluidbed.hydro.fast_ewald import _cutoffs
+
     p = fast_ewald_parameters((544.0, 2.0, 100.0), 1e-5, components=(0, 2), n=4256,
                               backend="ducc0" if "ducc0" in BACKENDS else BACKENDS[0])
-    assert 5.0 < p.r_cut < 10.0, p
+    capped = _cutoffs(60.0 / np.sqrt(544.0 * 100.0), 1e-5, np.array([544.0, 2.0, 100.0]))[0]
+    assert capped > 14.5 and 5.0 < p.r_cut < capped - 1.5, (p, capped)

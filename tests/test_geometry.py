@@ -161,6 +161,56 @@ def test_kdtree_pairs_is_the_brute_force_set(side, n, frac, seed):
     _check_rvec(pos, side, got)
 
 
+@PROPS
+@given(st.lists(st.floats(2.6, 9.0), min_size=3, max_size=3), st.integers(6, 40),
+       st.floats(0.5, 3.0), st.integers(0, 2 ** 32 - 1))
+def test_fine_cell_pairs_is_the_brute_force_set(ratios, n, cutoff, seed):
+    """The fine-bin search at every refinement that fits: the brute-force set and
+    separations, unwrapped positions, a hair below 0, a pair at exactly the cutoff, and
+    spheres crowded into one bin (a capacity estimate that is far too small)."""
+    from ase_fluidbed.geometry.min_image_pairs import FINE_MAX, fine_cell_pairs
+
+    rng = np.random.default_rng(seed)
+    side = np.array(ratios) * cutoff
+    pos = rng.uniform(0.0, 1.0, (n, 3)) * side + rng.integers(-1, 2, (n, 3)) * side
+    pos[0, 0] = -1e-17
+    pos[1] = pos[0] + np.array([cutoff, 0.0, 0.0])
+    pos[2:n // 2] = pos[2] + rng.uniform(0, 0.1 * cutoff, (max(n // 2 - 2, 0), 3))
+    want = brute_pairs(pos, side, cutoff, False)
+    tried = 0
+    for m in range(1, FINE_MAX + 1):
+        nb = np.floor(m * side / cutoff).astype(np.int64)
+        if np.any(nb < 2 * m + 1):
+            continue
+        got = fine_cell_pairs(pos, side, cutoff, nbins=nb)
+        tried += 1
+        assert _as_set(got) == want
+        assert np.all(got[0] < got[1])
+        assert len(got[0]) == len(want)  # each pair once
+        _check_rvec(pos, side, got)
+    assert tried  # every side >= 2.6 cutoff fits m = 2 at least
+
+
+def test_minimum_image_pairs_picks_a_search_and_refuses_bad_bins():
+    from ase_fluidbed.geometry.min_image_pairs import (fine_bins, fine_cell_pairs,
+                                                       minimum_image_pairs)
+
+    rng = np.random.default_rng(3)
+    side = np.array([20.0, 21.0, 9.0])
+    pos = rng.uniform(0, 1, (200, 3)) * side
+    want = brute_pairs(pos, side, 4.2, False)
+    assert _as_set(minimum_image_pairs(pos, side, 4.2)) == want
+    # 2.02 cutoffs a side: no m <= FINE_MAX fits 2m + 1 bins, so the tree answers
+    assert fine_bins([8.1, 8.1, 8.1], 4.0) is None
+    tight = rng.uniform(0, 8.1, (30, 3))
+    assert _as_set(minimum_image_pairs(tight, [8.1] * 3, 4.0)) == brute_pairs(
+        tight, np.full(3, 8.1), 4.0, False)
+    with pytest.raises(ValueError, match="refinement"):
+        fine_cell_pairs(pos, side, 4.2, nbins=[4, 4, 2])  # bins of 5 a hold m = 1 < 3 bins
+    with pytest.raises(ValueError, match="2 cutoff"):
+        minimum_image_pairs(pos, side, 4.6)
+
+
 def test_kdtree_pairs_takes_coordinates_that_wrap_to_a_hair_below_zero():
     # 479.49999999999994 - 13.7 floor(479.49999999999994 / 13.7) < 0 in floating point
     side = np.full(3, 13.7)

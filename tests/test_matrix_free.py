@@ -325,6 +325,44 @@ def test_long_wave_basis_is_the_small_k_reciprocal_sum(planar):
     assert nc * len(pos) == u.shape[0]
 
 
+@pytest.mark.parametrize("planar", [False, True])
+def test_long_wave_woodbury_system_is_the_dense_one(planar):
+    # the solver never forms U: R_MM U comes per component from the cos/sin table and
+    # U_F^T U_F from a Kronecker product.  Against the dense U of long_wave_basis: a
+    # mixed-up column order or component stride changes I + C G and B^-1 U_M
+    from scipy.linalg import lu_solve
+
+    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver, _rows, long_wave_basis
+
+    rng = np.random.default_rng(23)
+    cell = np.array([23.1, 2.0, 17.9]) if planar else CELL
+    comps = (0, 2) if planar else (0, 1, 2)
+    pos = _suspension(rng, 30, cell=cell) if not planar else np.column_stack(
+        [np.arange(30) % 10 * 2.3 + 0.1 * rng.random(30), np.ones(30),
+         np.arange(30) // 10 * 5.0 + rng.random(30)])
+    fixed = np.zeros(len(pos), bool)
+    fixed[-4:] = True
+    solver = MatrixFreeSolver(cell, components=comps, ewald_tol=1e-6, n=len(pos),
+                              long_wave=2.0, fixed_block="self")
+    nc = len(comps)
+    lub = lubrication_sparse(pos, cell, components=comps).tocsr()
+    rm, rf = _rows(~fixed, nc), _rows(fixed, nc)
+    lub_mm = lub[rm][:, rm]
+    b_dense = np.eye(rm.size) + solver.m0 * lub_mm.toarray() + 0.3 * np.eye(rm.size)
+    bsolve = lambda r: np.linalg.solve(b_dense, r)  # noqa: E731
+    lw = solver._long_wave(pos, fixed, lub_mm, bsolve, lambda r: r / solver.m0)
+    p = solver.operator.params
+    u, c = long_wave_basis(pos, p.cell, p.xi, 2.0, comps)
+    um, uf = u[rm], u[rf]
+    assert u.shape[1] > 2 * nc
+    g = um.T @ lub_mm.toarray() @ np.linalg.solve(b_dense, um) + uf.T @ uf / solver.m0
+    a = np.eye(g.shape[0]) + c @ g
+    np.testing.assert_allclose(lw.bu, np.linalg.solve(b_dense, um), rtol=0, atol=1e-12)
+    # G is formed in single precision (a fixed preconditioner either way): its relative
+    # error, ~1e-7, times I + C G's condition; a wrong column or component is O(1)
+    np.testing.assert_allclose(lu_solve(lw.lu, a), np.eye(g.shape[0]), rtol=0, atol=1e-4)
+
+
 def test_long_wave_correction_cuts_iterations_and_keeps_the_answer():
     rng = np.random.default_rng(2)
     pos = _suspension(rng, 36)

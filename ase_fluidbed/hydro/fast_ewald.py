@@ -28,10 +28,13 @@ Splitting
 For an accuracy ``tol`` the cutoffs follow from ``xi`` (:func:`.ewald._cutoffs`); the
 real-space work grows like ``N rho r_cut^3`` and the reciprocal work like the number of
 modes ``~ V (k_cut)^3 ~ V / r_cut^3``, so there is one best ``xi``.
-:func:`fast_ewald_parameters` picks it from an operation-count model whose one constant
-per backend, the cost of a mode relative to a real-space pair
-(:data:`MODE_COST_PER_PAIR`), is measured by ``benchmarks/bench_fast_ewald.py`` (which
-also scans ``r_cut`` directly and reports the fastest, so the constant can be checked).
+:func:`fast_ewald_parameters` picks it from an operation-count model of one solve, one
+:meth:`FastEwaldMobility.bind` (finding the pairs and their coefficients) and
+:data:`PRODUCTS_PER_BIND` products, in units of one real-space pair swept.  Its
+constants, the cost of a Fourier mode per backend (:data:`MODE_COST_PER_PAIR`, planar
+:data:`MODE_COST_PER_PAIR_PLANAR`) and of binding one image pair
+(:data:`BIND_COST_PER_PAIR`), are measured by ``benchmarks/bench_fast_ewald.py``, which
+also scans ``r_cut`` directly and reports the fastest, so they can be checked.
 """
 from __future__ import annotations
 
@@ -46,11 +49,23 @@ from .nufft import available_backends, make_nufft
 from .real_space import real_space_apply, real_space_pairs
 
 # Cost of one Fourier mode of a product (forward + backward transforms of the packed
-# components, spreading excluded) relative to one real-space pair sweep, per backend.
-# Measured with benchmarks/bench_fast_ewald.py --calibrate at N = 1000 on the shared
-# development machine (2 vCPUs, one physical core, under load); it steers only the
-# choice of xi, never the accuracy.  Re-measure on a quiet machine.
-MODE_COST_PER_PAIR = {"finufft": 3.0, "ducc0": 3.0, "gaussian": 1.5}
+# components) relative to one real-space pair sweep, per backend, 3D and planar.  Measured
+# by benchmarks/bench_fast_ewald.py --calibrate (the least-squares split of each scanned
+# product into spreading ~ N, modes ~ K log K and pairs; one thread, sweep paused):
+# ducc0 3D over N = 1000-16000, finufft and the own gridding over 1000-4000, planar all
+# over 1064-4256 spheres (results/bench_fast_ewald*_calib*.json; it was 3.0 and 1.5 from
+# a loaded machine, which put r_cut ~2 a too short: products up to 1.8x slower).  It
+# steers only the choice of xi, never the accuracy.
+MODE_COST_PER_PAIR = {"finufft": 8.2, "ducc0": 12.6, "gaussian": 18.4}
+MODE_COST_PER_PAIR_PLANAR = {"finufft": 6.9, "ducc0": 5.9, "gaussian": 4.8}
+
+#: Cost of finding one image pair and evaluating its coefficients (:meth:`bind`) relative to
+#: one pair sweep of a product: measured 120-175 ns against 11-23 ns (one thread, 3D beds
+#: of 2000 and 16000 spheres, the planar bed of 4256, r_cut 6-14 a).
+BIND_COST_PER_PAIR = 11.0
+#: Products per :meth:`bind` the splitting is balanced for: a dynamics step binds once and
+#: multiplies ~20-35 times (the GMRES iterations of one solve and its residual checks).
+PRODUCTS_PER_BIND = 30.0
 
 #: NUFFT tolerance relative to the Ewald tolerance.  The product's error is the Ewald
 #: truncation's: at tol 1e-5 (3D N = 2000, planar 2128, random and uniform forces) it is
@@ -119,13 +134,21 @@ def _modes(k_cut, lengths, backend):
 
 
 def _pair_count(n, lengths, r_cut, planar):
-    """Expected real-space pairs of ``n`` uniformly spread spheres within ``r_cut``."""
+    """Expected real-space entries and image pairs of ``n`` uniformly spread spheres within
+    ``r_cut``: ``(swept, found)``.
+
+    3D: one entry per pair, both counts equal.  Planar: the pair search finds every ``y``
+    image within ``r_cut``, summed into one entry per in-plane pair
+    (:func:`.real_space.real_space_pairs`), so the sweep counts the in-plane disc.
+    """
     lx, ly, lz = lengths
     if not planar:
-        return 0.5 * n * n * (4.0 / 3.0) * np.pi * r_cut ** 3 / (lx * ly * lz)
+        pairs = 0.5 * n * n * (4.0 / 3.0) * np.pi * r_cut ** 3 / (lx * ly * lz)
+        return pairs, pairs
     m = int(r_cut // ly)
     rows = sum(max(r_cut ** 2 - (q * ly) ** 2, 0.0) for q in range(-m, m + 1))
-    return 0.5 * n * n * np.pi * rows / (lx * lz)
+    disc = 0.5 * n * n * np.pi / (lx * lz)
+    return disc * r_cut ** 2, disc * rows
 
 
 @lru_cache(maxsize=64)
@@ -164,11 +187,10 @@ def fast_ewald_parameters(cell, tol=1e-6, components=(0, 1, 2), backend="auto", 
     axes = _axes(components)
     vol13 = float(np.prod(lengths)) ** (1 / 3) if not planar else math.sqrt(
         lengths[0] * lengths[2])
+    mode_cost = (MODE_COST_PER_PAIR_PLANAR if planar else MODE_COST_PER_PAIR)[backend]
     best = None
     # up to xi = 4/a (r_cut ~ 1 a at tol 1e-6) whatever the cell: a wide planar cell has a
-    # large area scale but its pair search visits the many short-side images.  (The sweep
-    # of a product has the y images merged, ~5x fewer entries at L_y = 2, which the model
-    # does not count: it leans to smaller r_cut than the product alone would.)
+    # large area scale but its pair search visits the many short-side images.
     for x in np.geomspace(0.3 / vol13, max(60.0 / vol13, 4.0), 121):
         rc, kc = _cutoffs(float(x), float(tol), lengths)
         if r_cut is not None:
@@ -178,8 +200,9 @@ def fast_ewald_parameters(cell, tol=1e-6, components=(0, 1, 2), backend="auto", 
             continue
         modes = _modes(kc, lengths[list(axes)], backend)
         n_modes = float(np.prod(modes))
-        cost = (_pair_count(n, lengths, max(rc, 2.0), planar)
-                + MODE_COST_PER_PAIR[backend] * (len(axes) - 1) * n_modes
+        swept, found = _pair_count(n, lengths, max(rc, 2.0), planar)
+        cost = (swept + BIND_COST_PER_PAIR / PRODUCTS_PER_BIND * found
+                + mode_cost * (len(axes) - 1) * n_modes
                 * math.log2(max(n_modes, 2.0)) / 20.0)
         if best is None or cost < best[0]:
             best = (cost, x, rc, kc)

@@ -54,11 +54,13 @@ defaults; ``results/bench_matrix_free*.json``): 3D phi = 0.3, N = 1000 / 2000 / 
 (a jittered FCC lattice): 27 / 36 / 43 at N = 1000 / 2000 / 4000; planar beds (area
 fraction 0.4) of 1064 / 2128 / 4256 spheres: 24 / 32 / 40 (rank 300; 22 / 28 / 34 at
 600).  Without the long-wave term (``M~ = m0 I``) 3D phi = 0.3 took 43 at N = 1000 and
-53 at 2000.  Above ~4000 3D spheres
-the rank cap keeps only the modes below ~0.6/a, so the band between the cap and
+53 at 2000.  Above ~6000 3D spheres the rank cap (100 modes) keeps only
+``|k| < 0.44/a`` at N = 10^4 and ``0.37/a`` at 16000, so the band between the cap and
 ``long_wave`` is left to GMRES, which is where the iterations still grow.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -73,9 +75,11 @@ FIXED_BLOCKS = ("dense", "self")
 #: Wavenumber [1/a] of the preconditioner's long-wave correction: modes below it have far-field
 #: mobilities ``~ 1 + 4.5 phi / k^2`` (3D) that ``m0 I`` misses; the rank grows like ``V k^3``.
 DEFAULT_LONG_WAVE = 0.5
-#: Largest rank of that correction (the modes of smallest |k| first): its basis is a dense
-#: ``(nc N, rank)`` array and costs ``rank`` sparse solves per factorization.
-LONG_WAVE_MAX_RANK = 600
+#: Largest rank of that correction (the modes of smallest |k| first, four columns each in
+#: 3D): its basis is a dense ``(nc N, rank)`` array and costs ``rank`` sparse solves per
+#: factorization.  Measured on whole steps at N = 16000 (3D, fast preset): rank 400 / 600 /
+#: 800 take 28.0 / 26.4 / 23.8 GMRES iterations and 7.5 / 8.3 / 9.7 s a step.
+LONG_WAVE_MAX_RANK = 400
 #: The same for planar scenes.  Its set-up costs ``N rank^2``: measured on the wide bed of
 #: 4096 + 160 spheres (fast preset, whole steps), rank 600 / 300 / 200 take 26 / 32 / 37
 #: GMRES iterations and 2.3 / 1.3 / 1.3 s a step; 3D beds of 4000 and 10^4 spheres step
@@ -94,6 +98,52 @@ def _lu_solve(lu, b):
 
 def _rows(mask, nc):
     return (np.flatnonzero(mask)[:, None] * nc + np.arange(nc)).ravel()
+
+
+@dataclass
+class _LongWave:
+    """The preconditioner's long-wave term (:meth:`MatrixFreeSolver._long_wave`)."""
+
+    trig_m: np.ndarray  # (N_M, 2K) cos / sin of each mode at the mobile spheres
+    trig_f: np.ndarray | None  # the same at the fixed spheres, where they join the term
+    dirs: np.ndarray  # (2K, nc, d) each column's directions (transverse to k in 3D)
+    bu: np.ndarray  # (nc N_M, 2 d K) B^-1 U_M
+    c: np.ndarray  # (2 d K, 2 d K) the modes' weights
+    lu: tuple  # LU factors of I + C G
+
+
+def _trig_table(positions, k):
+    """``(N, 2K)``: ``cos(k.x)`` and ``sin(k.x)`` of each mode, interleaved per mode."""
+    phase = positions @ k.T
+    return np.stack([np.cos(phase), np.sin(phase)], axis=-1).reshape(positions.shape[0], -1)
+
+
+def _basis_t(trig, dirs, z):
+    """``U^T z`` for ``z`` of shape ``(nc N,)``; columns ordered (mode, cos/sin, direction).
+
+    ``dirs`` (2K, nc, d): the directions of each trigonometric column (see
+    :func:`long_wave_modes`), so ``U[(i, a), (j, q)] = trig[i, j] dirs[j, a, q]``.
+    """
+    a = trig.T @ z.reshape(-1, dirs.shape[1])
+    return np.einsum("ja,jaq->jq", a, dirs).ravel()
+
+
+def _basis(trig, dirs, t):
+    """``U t`` for ``t`` of shape ``(2 d K,)``, as ``(nc N,)``."""
+    return (trig @ np.einsum("jaq,jq->ja", dirs, t.reshape(dirs.shape[0], -1))).ravel()
+
+
+def _basis_matrix(trig, dirs):
+    """The dense ``U``, shape ``(nc N, 2 d K)`` (rows interleaved over components)."""
+    n, m = trig.shape
+    nc, d = dirs.shape[1:]
+    # Fortran order: the sparse solvers take it without a copy (CHOLMOD's 600-column solve
+    # at N = 16000: 0.53 s from C order, 0.40 s from Fortran order)
+    u = np.zeros((n * nc, m * d), order="F")
+    for a in range(nc):
+        for q in range(d):
+            u[a::nc, q::d] = trig * dirs[:, a, q]
+    return u
 
 
 class MatrixFreeSolver:
@@ -283,7 +333,10 @@ class MatrixFreeSolver:
         mob = ~fixed
         if self.lubrication:
             self.near_field.factor(pos, self.cell, mob)
-            bsolve = lambda r: self.near_field.solve(r) / self.m0  # noqa: E731
+            def bsolve(r):
+                x = self.near_field.solve(r)  # a new array: scaled in place (600 columns
+                x *= 1.0 / self.m0  # at N = 16000 are 230 MB)
+                return x
         else:
             bsolve = lambda r: r  # noqa: E731
         fsolve = self._fixed_solver(pos, fixed) if rows_f.size else None
@@ -296,13 +349,15 @@ class MatrixFreeSolver:
             if lw is None:
                 wm, gf = y, (fsolve(rf) if rf.size else rf)
             else:
-                um, uf, bu, vt, c, s = lw
-                rhs = vt @ y
-                if uf is not None:
-                    rhs += uf.T @ fsolve(rf)
-                t = _lu_solve(s, c @ rhs)
-                wm = y - bu @ t
-                gf = fsolve(rf - uf @ t) if uf is not None else (fsolve(rf) if rf.size else rf)
+                rhs = _basis_t(lw.trig_m, lw.dirs, lub_mm @ y)
+                if lw.trig_f is not None:
+                    rhs += _basis_t(lw.trig_f, lw.dirs, rf) / self.m0
+                t = _lu_solve(lw.lu, lw.c @ rhs)
+                wm = y - lw.bu @ t
+                if lw.trig_f is not None:
+                    gf = (rf - _basis(lw.trig_f, lw.dirs, t)) / self.m0
+                else:
+                    gf = fsolve(rf) if rf.size else rf
             return np.concatenate([wm, lub_fm @ wm - gf]) if rf.size else wm
 
         return precondition
@@ -314,26 +369,43 @@ class MatrixFreeSolver:
         ``(I + m0 R~_MM) W_M = r_M - U_M t``, ``M~_FF g_F = r_F - U_F t`` (``g_F = R_FM W_M -
         F_F``), closed by the ``rank x rank`` system ``(I + C G) t = C (U_M^T R B^-1 r_M +
         U_F^T M~_FF^-1 r_F)``, ``G = U_M^T R B^-1 U_M + U_F^T M~_FF^-1 U_F``.  The fixed rows
-        join only with ``fixed_block="self"`` (a dense ``M_FF`` has its long waves already).
+        join only with ``M~_FF = m0 I`` (a dense ``M_FF`` has its long waves already).
+
+        ``U`` is never stored: a column is one mode's ``cos`` or ``sin`` times a direction
+        (two transverse to ``k`` in 3D, where the weight ``I - khat khat`` has rank 2;
+        :func:`long_wave_modes`), so ``U^T z`` and ``U t`` are products with the ``(N, 2K)``
+        trigonometric table, and ``R_MM U`` costs one sparse product per component with that
+        table.  Only ``B^-1 U_M`` is a dense ``(nc N_M, rank)`` array.
         """
         if self.long_wave <= 0:
             return None
         from scipy.linalg import lu_factor
 
         p = self.operator.params
-        u, c = long_wave_basis(pos, p.cell, p.xi, self.long_wave, self.components)
-        if u.shape[1] == 0:
+        k, dirs, c = long_wave_modes(p.cell, p.xi, self.long_wave, self.components)
+        if not k.shape[0]:
             return None
-        u = u.reshape(pos.shape[0], self.nc, -1)
-        um = u[~fixed].reshape(-1, u.shape[2])
-        dense_ff = fsolve is None or self.fixed_block == "dense"
-        uf = None if dense_ff else u[fixed].reshape(-1, u.shape[2])
-        bu = bsolve(um)
-        vt = np.asarray((lub_mm @ um).T)  # U_M^T R_MM (R symmetric)
-        g = vt @ bu
-        if uf is not None:
-            g += uf.T @ fsolve(uf)
-        return um, uf, bu, vt, c, lu_factor(np.eye(g.shape[0]) + c @ g, check_finite=False)
+        nc, mob = self.nc, ~fixed
+        dirs = np.repeat(dirs, 2, axis=0)  # the cos and the sin column of each mode
+        trig_m = _trig_table(pos[mob], k)
+        self_ff = fsolve is not None and self.fixed_block == "self"
+        trig_f = _trig_table(pos[fixed], k) if self_ff else None
+        bu = bsolve(_basis_matrix(trig_m, dirs))
+        # G in single precision: it only shapes the preconditioner, whose LU stays a fixed
+        # linear map, so GMRES's answer is unchanged; the products take half the memory
+        # traffic (measured at N = 16000, rank 600: R U 0.40 -> 0.13 s, U^T R B^-1 U 0.80 ->
+        # 0.42 s; G's relative error 5e-7)
+        trig32, dirs32 = trig_m.astype(np.float32), dirs.astype(np.float32)
+        ru = np.zeros((trig_m.shape[0] * nc,) + dirs.shape[::2], np.float32)
+        for a in range(nc):  # R_MM U: the component-a part of a column meets R's a-th columns
+            ru += (lub_mm[:, a::nc].astype(np.float32) @ trig32)[:, :, None] * dirs32[:, a]
+        # U_M^T R_MM B^-1 U_M (R symmetric)
+        g = (ru.reshape(ru.shape[0], -1).T @ bu.astype(np.float32)).astype(float)
+        if trig_f is not None:  # U_F^T U_F: cos/sin overlaps times direction overlaps
+            g += np.einsum("jk,jaq,kar->jqkr", trig_f.T @ trig_f, dirs, dirs).reshape(
+                g.shape) / self.m0
+        return _LongWave(trig_m, trig_f, dirs, bu, c,
+                         lu_factor(np.eye(g.shape[0]) + c @ g, check_finite=False))
 
     def _gmres(self, apply, b, precondition, x0, n):
         from scipy.sparse.linalg import LinearOperator, gmres
@@ -386,45 +458,83 @@ def long_wave_basis(positions, cell, xi, k_max, components=(0, 1, 2)):
 
     Returns
     -------
-    u : ndarray, shape (nc N, 2 nc K)
-        Columns ``cos(k.x) e_a`` and ``sin(k.x) e_a`` (interleaved rows).
-    c : ndarray, shape (2 nc K, 2 nc K)
+    u : ndarray, shape (nc N, 2 d K)
+        Columns ``cos(k.x) e`` and ``sin(k.x) e`` for the ``d`` directions ``e`` of each
+        mode (:func:`long_wave_modes`; interleaved rows).
+    c : ndarray, shape (2 d K, 2 d K)
         Block-diagonal weights [1/(6 pi mu a)].
     """
+    k, dirs, c = long_wave_modes(cell, xi, k_max, components)
+    trig = _trig_table(np.asarray(positions, float), k)
+    return _basis_matrix(trig, np.repeat(dirs, 2, axis=0)), c
+
+
+def long_wave_modes(cell, xi, k_max, components=(0, 1, 2)):
+    """The modes of :func:`long_wave_basis` and their weights (no positions needed).
+
+    Parameters
+    ----------
+    cell : tuple of float
+        Periodic lengths [a].
+    xi : float
+        Ewald splitting parameter [1/a].
+    k_max : float
+        Largest wavenumber kept [1/a].
+    components : tuple of int
+
+    Returns
+    -------
+    k : ndarray, shape (K, 3)
+        Half-space wavevectors [1/a], smallest ``|k|`` first (at most ``cap / (2 d)``).
+    dirs : ndarray, shape (K, nc, d)
+        Orthonormal directions spanning each mode's weight: in 3D the two transverse to
+        ``k`` (``d = 2``; the weight ``m(k) (I - khat khat)`` has no longitudinal part, so a
+        Cartesian basis would spend a third of the rank on nothing), planar the
+        Cartesian ``x, z`` (the ``k_y``-summed multiplier has full rank).
+    c : ndarray, shape (2 d K, 2 d K)
+        Block-diagonal weights [1/(6 pi mu a)], ordered (mode, cos/sin, direction).
+    """
+    from scipy.linalg import block_diag
+
     from .ewald import _kvectors, reciprocal_weight
 
     comps = list(components)
     nc = len(comps)
+    d = 2
     lengths = np.asarray(cell, float)
     k = _kvectors(tuple(map(float, lengths)), float(k_max))
     if nc == 2:
         k = k[k[:, 1] == 0.0]
     cap = LONG_WAVE_MAX_RANK_PLANAR if nc == 2 else LONG_WAVE_MAX_RANK
-    k = k[np.argsort(np.einsum("ij,ij->i", k, k), kind="stable")][:cap // (2 * nc)]
-    n = positions.shape[0]
+    k = k[np.argsort(np.einsum("ij,ij->i", k, k), kind="stable")][:cap // (2 * d)]
     if not k.shape[0]:
-        return np.zeros((nc * n, 0)), np.zeros((0, 0))
+        return np.zeros((0, 3)), np.zeros((0, nc, d)), np.zeros((0, 0))
     volume = float(np.prod(lengths))
     if nc == 2:  # the k_y-summed multiplier at each in-plane mode
         q_max = int(k_max * lengths[1] / (2 * np.pi)) + 8
         kk = k[:, None, :] + (2 * np.pi / lengths[1]) * np.arange(-q_max, q_max + 1)[
             None, :, None] * np.array([0.0, 1.0, 0.0])
+        dirs = np.broadcast_to(np.eye(2), (k.shape[0], 2, 2)).copy()
     else:
         kk = k[:, None, :]
+        dirs = _transverse(k)
     k2 = np.einsum("kqi,kqi->kq", kk, kk)
     proj = np.eye(3) - kk[..., :, None] * kk[..., None, :] / k2[..., None, None]
     w = np.einsum("kq,kqab->kab", reciprocal_weight(k2, xi, volume),
                   proj[..., comps, :][..., :, comps])
-    from scipy.linalg import block_diag
+    w = np.einsum("kaq,kab,kbr->kqr", dirs, w, dirs)
+    # the cos and the sin block of each mode, each 2 m(k) (I - khat khat) on its directions
+    return k, dirs, block_diag(*np.repeat(2.0 * w, 2, axis=0))
 
-    # the cos and the sin block of each mode, each 2 m(k) (I - khat khat)
-    c = block_diag(*np.repeat(2.0 * w, 2, axis=0))
-    phase = positions @ k.T
-    u = np.zeros((n, nc, k.shape[0], 2, nc))
-    for a in range(nc):
-        u[:, a, :, 0, a] = np.cos(phase)
-        u[:, a, :, 1, a] = np.sin(phase)
-    return u.reshape(nc * n, -1), c
+
+def _transverse(k):
+    """``(K, 3, 2)``: two orthonormal vectors perpendicular to each ``k``."""
+    khat = k / np.linalg.norm(k, axis=1, keepdims=True)
+    # the Cartesian axis least aligned with k, crossed with k: never degenerate
+    ref = np.eye(3)[np.argmin(np.abs(khat), axis=1)]
+    e1 = np.cross(khat, ref)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return np.stack([e1, np.cross(khat, e1)], axis=-1)
 
 
 @accepts_aliases(MATRIX_FREE_ALIASES, "matrix_free_terminal_velocities")

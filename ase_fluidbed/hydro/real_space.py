@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from ..geometry.periodic import kdtree_pairs, neighbour_pairs
+from ..geometry.min_image_pairs import minimum_image_pairs
+from ..geometry.periodic import neighbour_pairs
 from .ewald import real_space_pair, self_mobility
 from .pairs import pairs_within
 
@@ -95,8 +96,8 @@ def real_space_pairs(positions, cell, xi, r_cut, *, planar=False):
     lengths = np.asarray(cell, float)
     if planar:
         ii, jj, rv, image = neighbour_pairs(pos, lengths, reach, self_images=True)
-    elif np.all(lengths > 2.0 * reach):  # minimum images only: the tree is the fast search
-        ii, jj, rv, _ = kdtree_pairs(pos, lengths, reach)
+    elif np.all(lengths > 2.0 * reach):  # minimum images only: fine bins or the k-d tree
+        ii, jj, rv, _ = minimum_image_pairs(pos, lengths, reach)
     else:
         ii, jj, rv = pairs_within(pos, cell, reach, self_images=True)
     f, g = _pair_coefficients(rv, float(xi), float(r_cut) ** 2)
