@@ -289,8 +289,10 @@ def full_steps_section(sizes, planar_sizes, dense_max, steps, timeout, chol, rep
     """Whole steps against N, matrix-free and (up to ``dense_max`` unknowns) dense.
 
     With ``repeats > 1`` every matrix-free size is timed in that many fresh processes
-    (the dense ones once): its row keeps the median step in Cholesky units and every run's,
-    from which :func:`growth_of` gives the exponent's spread.
+    (the dense ones once): its row is the run nearest the median (its seconds, parts and
+    memory), with ``step_per_cholesky`` replaced by the median over the runs and every
+    run's value in ``step_per_cholesky_runs``, from which :func:`growth_of` gives the
+    exponent's spread.
     """
     from ase_fluidbed.scenes import PAPER_N_FIXED, PAPER_N_MOBILE
 

@@ -163,8 +163,8 @@ def test_missing_library_fails_clearly_and_auto_falls_back(monkeypatch):
 def test_wide_planar_cell_splits_inside_the_searched_range():
     """The issue's wide planar bed (4256 spheres in (544, 2, 100)): the real-space search
     runs over the many ``L_y = 2`` images, so the balanced ``xi`` is large on the scale of
-    the cell.  An ``xi`` range scaled by the cell alone capped it, at the range's end:
-    ``r_cut`` 14.9 a, a product 4.5 times slower than at the optimum.  Measured whole
+    the cell.  An ``xi`` range scaled by the cell alone capped it, at the range's end
+    (``r_cut`` 16.4 a at this tolerance, 14.9 a at 1e-6), a product 4.5 times slower.  Measured whole
     solves (one bind and ~30 products, ``bench_fast_ewald.py --planar --scan``) are flat
     within noise from 7 to 12 a; the model, with the cost of the bind, picks ~12 a."""
     from ase_fluidbed.hydro.fast_ewald import _cutoffs

@@ -18,6 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ase_fluidbed.geometry import min_image_pairs as MIP
 from ase_fluidbed.geometry import periodic as P
 
 PROPS = settings(max_examples=60, derandomize=True, deadline=None, database=None,
@@ -155,7 +156,7 @@ def test_kdtree_pairs_is_the_brute_force_set(side, n, frac, seed):
     pos = rng.uniform(0.0, 1.0, (n, 3)) * side + rng.integers(-1, 2, (n, 3)) * side
     pos[0, 0] = -1e-17
     pos[1] = pos[0] + np.array([cutoff, 0.0, 0.0])
-    got = P.kdtree_pairs(pos, side, cutoff)
+    got = MIP.kdtree_pairs(pos, side, cutoff)
     assert _as_set(got) == brute_pairs(pos, side, cutoff, False)
     assert np.all(got[0] < got[1])
     _check_rvec(pos, side, got)
@@ -215,13 +216,13 @@ def test_kdtree_pairs_takes_coordinates_that_wrap_to_a_hair_below_zero():
     # 479.49999999999994 - 13.7 floor(479.49999999999994 / 13.7) < 0 in floating point
     side = np.full(3, 13.7)
     pos = np.array([[479.49999999999994, 1.0, 1.0], [2.0, 1.0, 1.0], [13.0, 1.0, 1.0]])
-    got = P.kdtree_pairs(pos, side, 5.0)
+    got = MIP.kdtree_pairs(pos, side, 5.0)
     assert _as_set(got) == brute_pairs(pos, side, 5.0, False)
 
 
 def test_kdtree_pairs_refuses_a_cell_where_several_images_reach():
     with pytest.raises(ValueError, match="2 cutoff"):
-        P.kdtree_pairs(np.zeros((2, 3)), [10.0, 2.0, 10.0], 1.5)
+        MIP.kdtree_pairs(np.zeros((2, 3)), [10.0, 2.0, 10.0], 1.5)
 
 
 def _as_set(got):

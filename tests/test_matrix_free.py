@@ -363,6 +363,51 @@ def test_long_wave_woodbury_system_is_the_dense_one(planar):
     np.testing.assert_allclose(lu_solve(lw.lu, a), np.eye(g.shape[0]), rtol=0, atol=1e-4)
 
 
+@pytest.mark.parametrize("planar", [False, True])
+def test_preconditioner_solves_its_equations_densely(planar):
+    # the map GMRES applies, against a dense solve of the equations it stands for
+    # (MatrixFreeSolver._long_wave): (I + m0 R~) W + U_M t = r_M, m0 g + U_F t = r_F,
+    # t = C (U_M^T R W + U_F^T g), returning (W, R_FM W - g).  A dropped 1/m0, a wrong
+    # U^T z or a misplaced fixed-sphere term changes the output at O(1)
+    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver, _rows, long_wave_basis
+
+    rng = np.random.default_rng(29)
+    cell = np.array([23.1, 2.0, 17.9]) if planar else CELL
+    comps = (0, 2) if planar else (0, 1, 2)
+    pos = _suspension(rng, 30, cell=cell) if not planar else np.column_stack(
+        [np.arange(30) % 10 * 2.05 + 0.01 * rng.random(30), np.ones(30),
+         np.arange(30) // 10 * 5.0 + rng.random(30)])
+    fixed = np.zeros(len(pos), bool)
+    fixed[-4:] = True
+    solver = MatrixFreeSolver(cell, components=comps, ewald_tol=1e-6, n=len(pos),
+                              long_wave=2.0, fixed_block="self")
+    nc, m0 = len(comps), solver.m0
+    lub = lubrication_sparse(pos, cell, components=comps).tocsr()
+    rm, rf = _rows(~fixed, nc), _rows(fixed, nc)
+    solver.operator.ensure_bound(pos)
+    precondition = solver._preconditioner(pos, fixed, lub, rm, rf)
+    b = m0 * solver.near_field._matrix(pos, cell, ~fixed).toarray()  # I + m0 R~
+    p = solver.operator.params
+    u, c = long_wave_basis(pos, p.cell, p.xi, 2.0, comps)
+    um, uf = u[rm], u[rf]
+    r_mm, r_fm = lub[rm][:, rm].toarray(), lub[rf][:, rm].toarray()
+    nm, nf, k = rm.size, rf.size, u.shape[1]
+    a = np.zeros((nm + nf + k, nm + nf + k))
+    a[:nm, :nm], a[:nm, nm + nf:] = b, um
+    a[nm:nm + nf, nm:nm + nf], a[nm:nm + nf, nm + nf:] = m0 * np.eye(nf), uf
+    a[nm + nf:, :nm], a[nm + nf:, nm:nm + nf] = -c @ um.T @ r_mm, -c @ uf.T
+    a[nm + nf:, nm + nf:] = np.eye(k)
+    assert k > 2 * nc and np.abs(b - np.eye(nm)).max() > 1.0  # long waves, near contacts
+    for seed in range(2):
+        r = np.random.default_rng(seed).standard_normal(nm + nf)
+        x = np.linalg.solve(a, np.concatenate([r, np.zeros(k)]))
+        want = np.concatenate([x[:nm], r_fm @ x[:nm] - x[nm:nm + nf]])
+        got = precondition(r.copy())
+        # single-precision G: ~1e-6 of the output's scale
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-4 * np.abs(want).max())
+        assert np.abs(got - want).max() < 1e-3 * np.abs(want - r).max()
+
+
 def test_long_wave_correction_cuts_iterations_and_keeps_the_answer():
     rng = np.random.default_rng(2)
     pos = _suspension(rng, 36)

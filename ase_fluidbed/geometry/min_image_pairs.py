@@ -8,9 +8,10 @@ smaller than the cutoff; with three or four of them a side they test nearly all 
 Here:
 
 * :func:`fine_cell_pairs` bins space ``m`` times finer than the cutoff and visits the half
-  stencil of ``(2m + 1)^3`` bins, ``~ ((2m + 1) / m)^3 / (4 pi / 3)`` = 2.7-3.7 candidates
-  per pair found, in a single numba pass; pairs come out grouped by the bin of their first
-  sphere, so a sweep over them touches nearby spheres together;
+  stencil of ``(2m + 1)^3`` bins, ``~ ((2m + 1) / m)^3 / (4 pi / 3)`` candidates per pair
+  found (6.4 at m = 1, 3.7 at 2, 2.7 at 4; more where the bins come out larger than
+  ``cutoff / m``), in a single numba pass; pairs come out grouped by the bin of the sphere
+  visited, so a sweep over them touches nearby spheres together;
 * :func:`kdtree_pairs` asks scipy's periodic k-d tree, for cells too short for the fine
   bins (fewer than ``2m + 1`` bins a side for every ``m`` up to :data:`FINE_MAX`);
 * :func:`minimum_image_pairs` picks between them.
@@ -22,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from .periodic import _bin_members
 
 __all__ = ["fine_cell_pairs", "kdtree_pairs", "minimum_image_pairs", "fine_bins", "FINE_MAX"]
 
@@ -140,17 +143,7 @@ def _record(pos, lengths, i, j, c2, ii, jj, rv, im, k):
 def _fine_search(pos, w, lengths, cutoff, nb, m, capacity):
     n = pos.shape[0]
     nbt = nb[0] * nb[1] * nb[2]
-    cell_of = _bin_index(w, lengths, nb)
-    start = np.zeros(nbt + 1, np.int64)
-    for i in range(n):
-        start[cell_of[i] + 1] += 1
-    for b in range(nbt):
-        start[b + 1] += start[b]
-    members = np.empty(n, np.int64)
-    fill = start[:-1].copy()
-    for i in range(n):
-        members[fill[cell_of[i]]] = i
-        fill[cell_of[i]] += 1
+    start, members = _bin_members(_bin_index(w, lengths, nb), nbt)
     stencil = _half_stencil(m)
     c2 = cutoff * cutoff
     ii = np.empty(capacity, np.int64)
@@ -213,7 +206,8 @@ def fine_cell_pairs(positions, cell, cutoff, nbins=None):
         :func:`kdtree_pairs`).
     """
     pos, lengths, cutoff = _check(positions, cell, cutoff, "fine_cell_pairs")
-    nb = fine_bins(lengths, cutoff) if nbins is None else np.asarray(nbins, np.int64)
+    nb = (fine_bins(lengths, cutoff, pos.shape[0]) if nbins is None
+          else np.asarray(nbins, np.int64))
     if nb is None:
         raise ValueError(f"no bins of cutoff / m (m <= {FINE_MAX}) fit 2m + 1 times in "
                          f"cell {cell!r} at cutoff {cutoff:g}; use kdtree_pairs")

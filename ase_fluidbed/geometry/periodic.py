@@ -33,7 +33,7 @@ from numba import njit
 
 __all__ = ["periodic_space", "free_space", "minimum_image", "minimum_image_scaled", "wrap", "wrap_images", "nearest_image",
            "image_range",           "bin_of", "cell_list_bins", "neighbour_pairs", "pairs_all", "pairs_cell_list",
-           "neighbour_pairs_kernel", "kdtree_pairs", "is_planar", "PLANAR_RTOL", "CELL_LIST_MIN_SPHERES"]
+           "neighbour_pairs_kernel", "is_planar", "PLANAR_RTOL", "CELL_LIST_MIN_SPHERES"]
 
 PLANAR_RTOL = 1e-12
 """Relative tolerance of :func:`is_planar`: round-off of coordinates of order 1-100."""
@@ -675,7 +675,3 @@ def neighbour_pairs(positions, cell, cutoff, *, self_images=True, skip=None):
     if pos.shape[0] >= CELL_LIST_MIN_SPHERES and bins.max() >= 3:
         return pairs_cell_list(pos, lengths, float(cutoff), bins, bool(self_images), skip)
     return pairs_all(pos, lengths, True, float(cutoff), bool(self_images), skip)
-
-
-# moved to .min_image_pairs with the fine-bin search; kept here for old imports
-from .min_image_pairs import kdtree_pairs  # noqa: E402,F401

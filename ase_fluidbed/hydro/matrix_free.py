@@ -369,7 +369,8 @@ class MatrixFreeSolver:
         ``(I + m0 R~_MM) W_M = r_M - U_M t``, ``M~_FF g_F = r_F - U_F t`` (``g_F = R_FM W_M -
         F_F``), closed by the ``rank x rank`` system ``(I + C G) t = C (U_M^T R B^-1 r_M +
         U_F^T M~_FF^-1 r_F)``, ``G = U_M^T R B^-1 U_M + U_F^T M~_FF^-1 U_F``.  The fixed rows
-        join only with ``M~_FF = m0 I`` (a dense ``M_FF`` has its long waves already).
+        join only with ``fixed_block="self"`` (a dense ``M_FF`` has its long waves already;
+        ``"dense"`` above :data:`FIXED_DENSE_MAX` falls back to ``m0 I`` without them).
 
         ``U`` is never stored: a column is one mode's ``cos`` or ``sin`` times a direction
         (two transverse to ``k`` in 3D, where the weight ``I - khat khat`` has rank 2;
@@ -394,7 +395,9 @@ class MatrixFreeSolver:
         # G in single precision: it only shapes the preconditioner, whose LU stays a fixed
         # linear map, so GMRES's answer is unchanged; the products take half the memory
         # traffic (measured at N = 16000, rank 600: R U 0.40 -> 0.13 s, U^T R B^-1 U 0.80 ->
-        # 0.42 s; G's relative error 5e-7)
+        # 0.42 s).  G's relative error is 5e-7 in a bed without near contacts; the stiff
+        # parts of R U and B^-1 U cancel only to ~6e-8 / gap, so at gaps of 1e-6 a the
+        # LU of I + C G is off by ~7e-4: a slightly weaker preconditioner, the same answer
         trig32, dirs32 = trig_m.astype(np.float32), dirs.astype(np.float32)
         ru = np.zeros((trig_m.shape[0] * nc,) + dirs.shape[::2], np.float32)
         for a in range(nc):  # R_MM U: the component-a part of a column meets R's a-th columns
