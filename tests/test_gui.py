@@ -47,9 +47,29 @@ gui.exit()
 """
 
 
+def _stale(n):
+    """Display ``n``'s lock names a process that no longer runs (an X server killed
+    before it could remove its lock and socket)."""
+    try:
+        pid = int(open(f"/tmp/.X{n}-lock").read().strip())
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except (OSError, ValueError):
+        return False
+    return False
+
+
 def _free_display():
     for n in range(90, 120):
-        if not os.path.exists(f"/tmp/.X11-unix/X{n}") and not os.path.exists(f"/tmp/.X{n}-lock"):
+        lock, sock = f"/tmp/.X{n}-lock", f"/tmp/.X11-unix/X{n}"
+        if os.path.exists(lock) and _stale(n):
+            for path in (lock, sock):
+                try:
+                    os.remove(path)
+                except OSError:
+                    pass
+        if not os.path.exists(sock) and not os.path.exists(lock):
             return n
     return None
 
@@ -77,8 +97,12 @@ def display():
         proc.kill()
         pytest.skip("Xvfb did not come up in 5 s")
     yield f":{n}"
-    proc.kill()
-    proc.wait()
+    proc.terminate()  # SIGTERM: the server removes its lock and socket (SIGKILL left them)
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def test_ase_gui_shows_the_planar_bed_at_sphere_size(tmp_path, display):
