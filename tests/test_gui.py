@@ -8,7 +8,6 @@ can start.
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time

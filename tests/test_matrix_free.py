@@ -114,7 +114,6 @@ def test_without_lubrication_pairs_it_is_the_far_field_solve():
 def test_iterations_do_not_grow_with_the_lubrication_stiffness():
     # the preconditioner solves the lubrication exactly at M ~ I: closing a gap from
     # 1e-2 to 1e-6 (R_lub ~ 1/gap grows 1e4-fold) must not cost iterations
-    rng = np.random.default_rng(4)
     its = {}
     for gap in (1e-2, 1e-6):
         pos = _suspension(rng=np.random.default_rng(4), n=36, gap=gap)
