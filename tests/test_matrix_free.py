@@ -324,20 +324,18 @@ def test_long_wave_basis_is_the_small_k_reciprocal_sum(planar):
     assert nc * len(pos) == u.shape[0]
 
 
-@pytest.mark.parametrize("planar", [False, True])
-def test_long_wave_woodbury_system_is_the_dense_one(planar):
-    # the solver never forms U: R_MM U comes per component from the cos/sin table and
-    # U_F^T U_F from a Kronecker product.  Against the dense U of long_wave_basis: a
-    # mixed-up column order or component stride changes I + C G and B^-1 U_M
-    from scipy.linalg import lu_solve
+def _long_wave_case(planar, seed, spacing):
+    """30 spheres, the last 4 fixed, and a solver whose long-wave term has many modes
+    (``long_wave`` 2/a) with the fixed spheres in it.  Planar: rows of spheres ``spacing``
+    apart along x (2.05: gaps inside the preconditioner's 2.1 a near field)."""
+    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver, _rows
 
-    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver, _rows, long_wave_basis
-
-    rng = np.random.default_rng(23)
+    rng = np.random.default_rng(seed)
     cell = np.array([23.1, 2.0, 17.9]) if planar else CELL
     comps = (0, 2) if planar else (0, 1, 2)
+    jitter = 0.1 if spacing > 2.2 else 0.01
     pos = _suspension(rng, 30, cell=cell) if not planar else np.column_stack(
-        [np.arange(30) % 10 * 2.3 + 0.1 * rng.random(30), np.ones(30),
+        [np.arange(30) % 10 * spacing + jitter * rng.random(30), np.ones(30),
          np.arange(30) // 10 * 5.0 + rng.random(30)])
     fixed = np.zeros(len(pos), bool)
     fixed[-4:] = True
@@ -345,7 +343,20 @@ def test_long_wave_woodbury_system_is_the_dense_one(planar):
                               long_wave=2.0, fixed_block="self")
     nc = len(comps)
     lub = lubrication_sparse(pos, cell, components=comps).tocsr()
-    rm, rf = _rows(~fixed, nc), _rows(fixed, nc)
+    return pos, cell, comps, fixed, solver, lub, _rows(~fixed, nc), _rows(fixed, nc)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_long_wave_woodbury_system_is_the_dense_one(planar):
+    # the solver never forms U: R_MM U comes per component from the cos/sin table and
+    # U_F^T U_F from a Kronecker product.  Against the dense U of long_wave_basis: a
+    # mixed-up column order or component stride changes I + C G and B^-1 U_M
+    from scipy.linalg import lu_solve
+
+    from ase_fluidbed.hydro.matrix_free import long_wave_basis
+
+    pos, cell, comps, fixed, solver, lub, rm, rf = _long_wave_case(planar, 23, 2.3)
+    nc = len(comps)
     lub_mm = lub[rm][:, rm]
     b_dense = np.eye(rm.size) + solver.m0 * lub_mm.toarray() + 0.3 * np.eye(rm.size)
     bsolve = lambda r: np.linalg.solve(b_dense, r)  # noqa: E731
@@ -368,21 +379,10 @@ def test_preconditioner_solves_its_equations_densely(planar):
     # (MatrixFreeSolver._long_wave): (I + m0 R~) W + U_M t = r_M, m0 g + U_F t = r_F,
     # t = C (U_M^T R W + U_F^T g), returning (W, R_FM W - g).  A dropped 1/m0, a wrong
     # U^T z or a misplaced fixed-sphere term changes the output at O(1)
-    from ase_fluidbed.hydro.matrix_free import MatrixFreeSolver, _rows, long_wave_basis
+    from ase_fluidbed.hydro.matrix_free import long_wave_basis
 
-    rng = np.random.default_rng(29)
-    cell = np.array([23.1, 2.0, 17.9]) if planar else CELL
-    comps = (0, 2) if planar else (0, 1, 2)
-    pos = _suspension(rng, 30, cell=cell) if not planar else np.column_stack(
-        [np.arange(30) % 10 * 2.05 + 0.01 * rng.random(30), np.ones(30),
-         np.arange(30) // 10 * 5.0 + rng.random(30)])
-    fixed = np.zeros(len(pos), bool)
-    fixed[-4:] = True
-    solver = MatrixFreeSolver(cell, components=comps, ewald_tol=1e-6, n=len(pos),
-                              long_wave=2.0, fixed_block="self")
+    pos, cell, comps, fixed, solver, lub, rm, rf = _long_wave_case(planar, 29, 2.05)
     nc, m0 = len(comps), solver.m0
-    lub = lubrication_sparse(pos, cell, components=comps).tocsr()
-    rm, rf = _rows(~fixed, nc), _rows(fixed, nc)
     solver.operator.ensure_bound(pos)
     precondition = solver._preconditioner(pos, fixed, lub, rm, rf)
     b = m0 * solver.near_field._matrix(pos, cell, ~fixed).toarray()  # I + m0 R~

@@ -231,22 +231,8 @@ def kdtree_pairs(positions, cell, cutoff):
     beyond ``cutoff``, are filtered with the same separations as :func:`.periodic.pairs_all`;
     the order is the tree's.
 
-    Parameters
-    ----------
-    positions : array_like, shape (N, 3)
-        Centres [length]; unwrapped allowed.
-    cell : array_like, shape (3,)
-        Orthorhombic periodic lengths [length], each ``> 2 cutoff``.
-    cutoff : float
-        Centre distance [length]; pairs at exactly ``cutoff`` are left out.
-
-    Returns
-    -------
-    i, j : ndarray of int64, shape (K,)
-        ``i < j``.
-    r_vec : ndarray, shape (K, 3)
-        ``x_i - x_j + image * cell`` [length], the minimum image.
-    image : ndarray of int64, shape (K, 3)
+    Parameters and returns as :func:`fine_cell_pairs` (without ``nbins``; the pairs in the
+    tree's order).
 
     Raises
     ------
