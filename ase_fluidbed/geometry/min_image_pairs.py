@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .periodic import _bin_members
+from .periodic import _bin_members, _grow, wrap
 
 __all__ = ["fine_cell_pairs", "kdtree_pairs", "minimum_image_pairs", "fine_bins", "FINE_MAX"]
 
@@ -45,7 +45,7 @@ def _check(positions, cell, cutoff, name):
 
 
 def _wrapped(pos, lengths):
-    w = pos - lengths * np.floor(pos / lengths)
+    w = wrap(pos, lengths)
     # in floating point x just below 0 wraps to L, and x just below k L to a hair below 0;
     # the searches filter on the true separations, so any bin near the edge is right
     w[(w >= lengths) | (w < 0.0)] = 0.0
@@ -158,12 +158,8 @@ def _fine_search(pos, w, lengths, cutoff, nb, m, capacity):
         for p in range(start[b], start[b + 1]):
             i = members[p]
             # worst case of this sphere: every member of its bin and its stencil's bins
-            if k + n > ii.size:
-                cap = max(2 * ii.size, k + n)
-                ii = np.concatenate((ii[:k], np.empty(cap - k, np.int64)))
-                jj = np.concatenate((jj[:k], np.empty(cap - k, np.int64)))
-                rv = np.concatenate((rv[:k], np.empty((cap - k, 3))))
-                im = np.concatenate((im[:k], np.empty((cap - k, 3), np.int64)))
+            while k + n > ii.size:
+                ii, jj, rv, im = _grow(ii, jj, rv, im, k)
             for q in range(p + 1, start[b + 1]):
                 k = _record(pos, lengths, i, members[q], c2, ii, jj, rv, im, k)
             for s in range(stencil.shape[0]):

@@ -23,7 +23,7 @@ import numba as nb
 import numpy as np
 
 from ..geometry.min_image_pairs import minimum_image_pairs
-from ..geometry.periodic import neighbour_pairs
+from ..geometry.periodic import neighbour_pairs, wrap
 from .ewald import real_space_pair, self_mobility
 from .pairs import pairs_within
 
@@ -83,7 +83,7 @@ def spatial_order(positions, cell, side=4.0):
     """
     lengths = np.asarray(cell, float)
     nb = np.maximum(1, (lengths // side).astype(np.int64))
-    w = positions - lengths * np.floor(positions / lengths)
+    w = wrap(positions, lengths)
     b = np.clip((w / lengths * nb).astype(np.int64), 0, nb - 1)
     return np.argsort(np.ravel_multi_index(tuple(b.T), tuple(nb)), kind="stable")
 
