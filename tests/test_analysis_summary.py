@@ -87,6 +87,18 @@ def test_table_roundtrip_and_aggregation(tmp_path):
     assert agg["phase"][0] == rows[0]["phase"]
 
 
+def test_aggregated_flow_is_the_point_not_a_mean_of_floats():
+    # three seeds of 0.1 average to 0.10000000000000002: the report's phase diagram
+    # drew every three-seed line twice until the key itself was kept
+    tab = {"flow": [0.1, 0.1, 0.1, 0.8, 0.3], "stokes": [0.1, 0.1, 0.1, 0.1, 0.7],
+           "E_mean": [1.0, 2.0, 3.0, 4.0, 5.0], "status": np.array(["ok"] * 5, dtype=object)}
+    agg = aggregate_points(tab)
+    assert list(agg["flow"]) == [0.1, 0.8, 0.3]
+    assert list(agg["stokes"]) == [0.1, 0.1, 0.7]
+    assert len({float(u) for u in agg["flow"]}) == 3
+    assert agg["E_mean"][0] == pytest.approx(2.0)
+
+
 def test_summary_components_voids_and_series(tmp_path):
     t, x, u, mob = bed_arrays(frames=1601)
     s = summarize_run((t, x, u, mob), 0.3, 10.0, msd=True)

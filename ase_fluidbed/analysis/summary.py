@@ -406,6 +406,11 @@ def aggregate_points(table):
                     out[c].append(vals[0])
                 continue
             vals = vals.astype(float)
+            if c in ("flow", "stokes"):
+                # the group's key, not a mean: three seeds of 0.1 average to 0.10000000000000002,
+                # which a later set of flows would count as a second line
+                out[c].append(k[0] if c == "flow" else k[1])
+                continue
             fin = vals[np.isfinite(vals)]
             m = float(fin.mean()) if len(fin) else np.nan
             out[c].append(m)
