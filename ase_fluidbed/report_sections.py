@@ -258,6 +258,12 @@ def _relative(row):
     # a bed at rest in both settings: Ē, V_H, D_x are round-off, their ratio says nothing
     if row.get("rest"):
         return "at rest in both"
+    base = row.get("base") or {}
+    v, e = base.get("value"), base.get("error")
+    if v is not None and e is not None and abs(v) <= 2 * e:
+        # a relative difference to a base that is zero within its error is a number
+        # without meaning (it printed +1.5e9 % for a settled bed's D_x); z still tells
+        return "— (base not resolved from 0 at 2σ)"
     return f"{100 * row['relative']:+.1f} %"
 
 

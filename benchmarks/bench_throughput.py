@@ -288,7 +288,11 @@ def markdown(result):
                           "|---|---|---|---|---|---|"]
                 for r in c["rows"]:
                     flag = "" if r["precise"] else " (σ above bound)"
+                    b = r["base"] or {}
+                    zero = (b.get("value") is not None and b.get("error") is not None
+                            and abs(b["value"]) <= 2 * b["error"])
                     diff = ("at rest in both (not in χ²)" if r.get("rest")
+                            else "— (base not resolved from 0 at 2σ)" if zero
                             else f"{100 * r['relative']:+.1f} %{flag}")
                     lines.append(f"| {r['flow']:g}, {r['stokes']:g} | {r['observable']} | "
                                  f"{_fmt(r['value'])} | {_fmt(r['base'])} | "

@@ -184,7 +184,8 @@ def test_numerics_section_reads_the_corners_and_marks_beds_at_rest(tmp_path):
                     base=dict(value=base, error=0.1), relative=None if rest else
                     (value - base) / base, z=(value - base) / 0.1414, rest=rest)
 
-    fast = dict(rows=[row(0.1, "Ē", 5e-9, 1e-9, rest=True), row(0.1, "H̄", 16.5, 15.0)],
+    fast = dict(rows=[row(0.1, "Ē", 5e-9, 1e-9, rest=True), row(0.1, "H̄", 16.5, 15.0),
+                      row(0.1, "D_x", 0.3, 0.01)],
                 chi2=1.0, n=1, p_value=0.3, max_abs_z=1.0)
     bench = dict(lubrication={}, corners={"fast": fast, "fast:timestep=0.35": fast,
                                           "fast:timestep=0.5": dict(rows=[])})
@@ -192,6 +193,8 @@ def test_numerics_section_reads_the_corners_and_marks_beds_at_rest(tmp_path):
     path.write_text(_json.dumps(bench))
     text = "\n".join(numerics_section(path))
     assert "at rest in both" in text and "+10.0 %" in text
+    # D_x's base 0.01 +- 0.1 is zero within its error: no relative difference of +2900 %
+    assert "+2900.0 %" not in text and "base not resolved from 0 at 2σ" in text
     # the report shows the grid's step and the preset's rule, not every step tried
     assert "| fast | 0.05 | 0.1 |" in text and "fast:timestep=0.35 |" not in text
     assert "Lubrication range" in text and "not run" in text
