@@ -40,7 +40,9 @@ MARKERS = {  # the paper's Fig. 1 symbols
     "channeling": dict(marker="s", mfc="none", mec="C0", label="channeling"),
     "transition": dict(marker="^", mfc="none", mec="C2", label="transition"),
     "bubbling": dict(marker="o", mfc="none", mec="C3", label="bubbling"),
-    "unknown": dict(marker="x", mfc="none", mec="0.5", label="unknown"),
+    # fluidized, but no resolved channel-bubble break on its u_inf line (analysis.classify)
+    "fluidized": dict(marker="x", mfc="none", mec="0.4", label="fluidized, C/B not resolved"),
+    "unknown": dict(marker="$?$", mfc="0.5", mec="0.5", label="unknown"),
 }
 
 
@@ -144,7 +146,7 @@ def plot_phase_diagram(table, fits=None):
     channel--bubble transition area (dotted: between the largest channeling ``St``
     below the smallest bubbling ``St`` at each ``u_inf``)."""
     t = _table(table)
-    fig, ax = _figure()
+    fig, ax = _figure(size=(6.4, 3.8))
     ax = ax[0, 0]
     u, s, ph = _arr(t, "flow"), _arr(t, "stokes"), _phases(t)
     _points(ax, u, s, None, ph)
@@ -177,7 +179,10 @@ def plot_phase_diagram(table, fits=None):
     if lo:
         ax.plot(*zip(*lo), "k:", lw=1.0, label="transition area")
         ax.plot(*zip(*hi), "k:", lw=1.0)
-    _legend(ax)
+    # outside the axes: the grid fills the plane and a legend inside hides points
+    h, _ = ax.get_legend_handles_labels()
+    if h:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title("phase diagram (Fig. 1)", fontsize=10)
     return fig
 

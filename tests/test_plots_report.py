@@ -243,3 +243,17 @@ def test_report_takes_a_tall_cell_only_of_the_same_preset_and_run_length(tmp_pat
     assert _same_run_settings(full, tall)
     assert not _same_run_settings(quick, tall) and not _same_run_settings(strict, tall)
     assert not _same_run_settings(full, tmp_path / "absent")
+
+
+def test_phase_diagram_draws_each_grid_phase_with_its_own_symbol():
+    # the grid's 'fluidized' (no resolved channel-bubble break on its line) was drawn as
+    # 'unknown'; every phase of analysis.classify must have its legend entry
+    t = {"flow": np.array([0.05, 0.3, 0.3, 0.3, 0.8]),
+         "stokes": np.array([1.0, 0.5, 2.0, 10.0, 1.0]),
+         "phase": np.array(["fixed", "channeling", "transition", "bubbling", "fluidized"],
+                           dtype=object)}
+    fig = plots.plot_phase_diagram(t)
+    labels = fig.axes[0].get_legend().get_texts()
+    assert {x.get_text() for x in labels} >= {"fixed", "channeling", "transition", "bubbling",
+                                              "fluidized, C/B not resolved"}
+    assert "unknown" not in {x.get_text() for x in labels}
