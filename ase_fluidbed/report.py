@@ -155,7 +155,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     from .report_sections import (cell_height_section, claims, claims_section, classify_table,
                                   collision_health_section, epsilon_window_scan,
                                   epsilon_window_section, numerics_section, phase_section,
-                                  phases_record)
+                                  phases_record, transition_definitions_section)
 
     rd = Path(results_dir)
     t = read_table(rd / "summary.csv") if table is None else table
@@ -206,6 +206,8 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     L.extend(collision_health_section(t))
     L += claims_section(verdicts)
     L += phase_section(agg, grid)
+    L += transition_definitions_section(agg, grid)
+    L += transition_definitions_section(agg, grid)
     L.append("## Paper vs this run\n")
     L.append("| quantity | paper | this run ± error | settings |")
     L.append("|---|---|---|---|")

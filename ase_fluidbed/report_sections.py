@@ -18,7 +18,7 @@ from .analysis.phases import PHASES
 from .analysis.summary import aggregate_points
 from .analysis.verdicts import (ch_proportional_to_flow, compare_value,
                                 energy_linear_above_uc, energy_peak_near_transition,
-                                height_flat_in_channeling, transition_near,
+                                height_flat_in_channeling, transition_near, transition_read_near,
                                 uc_independent_of_stokes)
 
 
@@ -148,6 +148,43 @@ def phase_section(agg, grid):
     return L
 
 
+def transition_definitions_section(agg, grid):
+    """Markdown: the channel--bubble transition St of each line with a resolved break,
+    by four definitions of the same V_H(St) curve (the paper defines none: "the
+    transition is observed around St = 5", Fig. 6)."""
+    from .analysis.fits import transition_stokes
+
+    rows = []
+    for u, h in sorted(grid.lines.items()):
+        if not h.supported:
+            continue
+        line = _line(agg, u)
+        on = np.asarray(line["phase"], dtype=object) != "fixed"
+        st, vh, ve = (np.asarray(line[k], float)[on] for k in ("stokes", "V_H", "V_H_err"))
+        cells = [f"{h.st_transition:.3g} ×÷ {math.exp(h.sigma_ln):.2f}"]
+        for method in ("steepest", "geometric-mean"):
+            e = transition_stokes(st, vh, ve, method=method).entry("st_transition")
+            cells.append(_num(e.get("value"), e.get("error")) if e.get("value") is not None
+                         else f"— ({e.get('reason')})")
+        r = _line_reading(line, h.st_transition)
+        cells.append(f"({r.previous:g}, {r.first:g}] ({r.z_first:.1f}σ)"
+                     if r is not None and r.reason is None
+                     else f"— ({getattr(r, 'reason', 'no points')})")
+        rows.append(f"| {u:g} | " + " | ".join(cells) + " |")
+    if not rows:
+        return []
+    return ["The transition St by its definition, on the lines with a resolved break "
+            "(the paper names St = 5 at u∞ = 0.3 without defining it): the **onset** of "
+            "the rise (the hinge St*, used by the classification and `fits.json`); the "
+            "**steepest** rise (geometric midpoint of the neighbours with the largest "
+            "d ln V_H / d ln St); the **mid-rise** crossing of √(V_channel V_bubble); and "
+            "the **reading on the grid** as the paper reads its Fig. 6: the bracket "
+            "(previous, first] of the first simulated St whose V_H exceeds the plateau by "
+            "3 combined σ (`analysis.transition.first_above_plateau`).\n",
+            "| u∞ | onset (hinge) | steepest rise | mid-rise crossing | read on the grid |",
+            "|---|---|---|---|---|", *rows, ""]
+
+
 def _line(agg, flow):
     m = np.isclose(np.asarray(agg["flow"], float), flow)
     o = np.argsort(np.asarray(agg["stokes"], float)[m])
@@ -170,6 +207,7 @@ def claims(fits, results, agg, *, flow_ref=0.3):
         c["claim"] += f" (u∞ = {u:g})"
         out.append(c)
     out.append(transition_near(st_t))
+    out.append(transition_read_near(_line_reading(_line(agg, flow_ref), st_t.get("value"))))
     out.append(compare_value("epsilon", fits.get("epsilon") or {}))
     out.append(compare_value("epsilon_prime", fits.get("epsilon_prime") or {}))
     line = _line(agg, flow_ref)
@@ -180,6 +218,17 @@ def claims(fits, results, agg, *, flow_ref=0.3):
     out.append(compare_value("D_H", fits.get("D_H") or {}))
     out.append(ch_proportional_to_flow((fits.get("C_H") or {}).get("vs_flow")))
     return out
+
+
+def _line_reading(line, st_break):
+    from .analysis.transition import first_above_plateau
+
+    if not len(line.get("stokes", [])) or st_break is None:
+        return None
+    on = np.asarray(line["phase"], dtype=object) != "fixed"
+    return first_above_plateau(np.asarray(line["stokes"], float)[on],
+                               np.asarray(line["V_H"], float)[on],
+                               np.asarray(line["V_H_err"], float)[on], st_break)
 
 
 def _line_transition(line):

@@ -164,3 +164,29 @@ def test_too_few_points_do_not_make_a_cut():
     # and one St per line cannot locate a break
     assert "fixed" not in set(g.phase)
     assert set(g.phase) == {"fluidized"}
+
+
+def test_first_above_plateau_reads_the_grid_as_the_paper_reads_fig6():
+    from ase_fluidbed.analysis.transition import first_above_plateau
+
+    st = np.array([0.1, 0.5, 1, 2, 5, 10, 20, 50, 100])
+    # a plateau of 0.2 a^2 to St = 2, then a jump: 2 is not on the rise, 5 is
+    vh = np.array([0.21, 0.19, 0.20, 0.21, 0.60, 1.3, 2.6, 6.0, 8.0])
+    r = first_above_plateau(st, vh, 0.1 * vh, st_break=1.7)
+    assert (r.previous, r.first) == (2.0, 5.0) and r.reason is None
+    assert r.plateau == pytest.approx(np.exp(np.mean(np.log(vh[:3]))), rel=1e-12)
+    # 5 is ln(3) / (0.1 * sqrt(1 + 1/3)) = 9.5 combined errors above the plateau
+    assert r.z_first == pytest.approx(np.log(0.6 / r.plateau) / (0.1 * np.sqrt(4 / 3)),
+                                      rel=1e-9)
+    # a first rising point 2 sigma up is not read as the transition: the next one is
+    vh2 = vh.copy()
+    vh2[4] = r.plateau * np.exp(2 * 0.1 * np.sqrt(4 / 3))
+    assert first_above_plateau(st, vh2, 0.1 * vh2, st_break=1.7).first == 10.0
+    # a plateau scattered far beyond its 2 % errors widens the test (Birge): without the
+    # factor St = 5 would be 53 sigma up, with it 2.4 sigma, and the reading moves to 10
+    noisy = vh.copy()
+    noisy[:4] = [0.12, 0.33, 0.15, 0.30]
+    assert first_above_plateau(st, noisy, 0.02 * noisy, st_break=2.5).first == 10.0
+    assert first_above_plateau(st, vh, 0.1 * vh, st_break=0.3).reason is not None
+    flat = first_above_plateau(st, np.full(9, 0.2), np.full(9, 0.02), st_break=1.7)
+    assert np.isnan(flat.first) and "no point" in flat.reason

@@ -61,6 +61,17 @@ def test_transition_and_height_and_ch_claims():
     onset = V.transition_near({"value": 2.0, "error": 0.5, "condition": {"first_rising": 5.0}})
     assert onset["verdict"] == "differs" and "first simulated St on the rise is 5" in \
         onset["reason"]
+    from ase_fluidbed.analysis.transition import RiseReading
+
+    read = V.transition_read_near(RiseReading(5.0, 2.0, 0.2, 6.0, None))
+    assert read["verdict"] == "reproduced" and "(2, 5]" in read["reason"]
+    # a bracket a whole grid step above the paper's 5 differs, one that starts at 5 is marginal
+    assert V.transition_read_near(RiseReading(20.0, 10.0, 0.2, 6.0, None))["verdict"] == \
+        "differs"
+    assert V.transition_read_near(RiseReading(10.0, 5.0, 0.2, 6.0, None))["verdict"] == \
+        "marginal"
+    none = V.transition_read_near(RiseReading(np.nan, np.nan, 0.2, np.nan, "no point"))
+    assert none["verdict"] == "not resolved"
     st = np.array([0.1, 0.5, 1, 2, 5, 10])
     ph = np.array(["channeling"] * 4 + ["bubbling"] * 2, object)
     flat = V.height_flat_in_channeling(st, [21.0, 21.1, 20.9, 21.0, 24, 26], [0.1] * 6, ph)

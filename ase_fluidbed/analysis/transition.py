@@ -25,6 +25,13 @@ with the grid resolution ``Delta ln St / sqrt(12)`` of the two simulated ``St`` 
 bracket the break: eq. (H) interpolates between them by assuming the rise continues
 straight down to the plateau, which the points do not test.
 
+The hinge gives the *onset* of the rise.  The paper reads its Fig. 6 on a grid of ``St``
+("the transition is observed around St = 5"), which is the first simulated ``St`` whose
+``V_H`` is large.  :func:`first_above_plateau` makes that reading with a stated test:
+the first point above the hinge's break whose ``ln V_H`` exceeds the plateau by
+``n_sigma`` combined errors.  Both are reported; they are different quantities of the
+same curve, and on a grid as coarse as the paper's they can lie a grid step apart.
+
 Units: ``St`` dimensionless, ``V_H`` in ``a^2``.
 """
 from __future__ import annotations
@@ -42,6 +49,10 @@ MIN_LINE_POINTS = 5
 
 #: Relative error assumed for ``V_H`` where a point has none (blocking failed).
 DEFAULT_REL_ERR = 0.3
+
+#: Combined errors by which a point must exceed the plateau to be read as on the rise:
+#: the verdicts' "differs" level (one-sided p ~ 1e-3), so a reading is as strict as a claim.
+RISE_SIGMA = 3.0
 
 
 class HingeFit(NamedTuple):
@@ -155,3 +166,68 @@ def hinge_curve(fit, stokes):
     """``V_H`` [a^2] of eq. (H) at ``stokes`` (shape of ``stokes``) for a :class:`HingeFit`."""
     x = np.log(np.asarray(stokes, float))
     return fit.plateau * np.exp(fit.slope * np.clip(x - math.log(fit.st_transition), 0.0, None))
+
+
+class RiseReading(NamedTuple):
+    """Result of :func:`first_above_plateau` (NaN fields where ``reason`` says why)."""
+
+    first: float
+    """The smallest simulated ``St`` whose ``V_H`` is above the plateau."""
+    previous: float
+    """The simulated ``St`` just below ``first``: the transition lies in (previous, first]."""
+    plateau: float
+    """Weighted geometric mean of ``V_H`` [a^2] over the points below the break."""
+    z_first: float
+    """Excess of ``ln V_H(first)`` over the plateau, in combined errors."""
+    reason: str | None
+
+
+def first_above_plateau(stokes, V_H, V_H_err, st_break, *, n_sigma=RISE_SIGMA):
+    """Read the transition from a grid of ``St`` as the paper reads its Fig. 6.
+
+    The plateau is the weighted mean ``c`` of ``ln V_H`` over the points with
+    ``St < st_break`` (weights ``1/sigma_ln^2``); its scatter beyond the errors sets a
+    Birge factor ``s^2 = max(1, chi2/dof)`` applied to the point errors.  A point with
+    ``St >= st_break`` is on the rise when ``(ln V_H - c) / sqrt(s^2 sigma_ln^2 +
+    sigma_c^2) > n_sigma``; the first such point is returned.
+
+    Parameters
+    ----------
+    stokes, V_H, V_H_err : array_like, shape (n,)
+        One ``u_inf`` line's fluidized points: ``St``, ``V_H`` [a^2] and its error
+        (missing errors get :data:`DEFAULT_REL_ERR`).
+    st_break : float
+        Where the plateau ends, e.g. the hinge's ``St*`` (:func:`hinge_fit`).
+    n_sigma : float
+
+    Returns
+    -------
+    RiseReading
+    """
+    nan = float("nan")
+    st = np.asarray(stokes, float).ravel()
+    vh = np.asarray(V_H, float).ravel()
+    ve = (np.full_like(vh, np.nan) if V_H_err is None
+          else np.broadcast_to(np.asarray(V_H_err, float), vh.shape))
+    ok = np.isfinite(st) & (st > 0) & np.isfinite(vh) & (vh > 0)
+    o = np.argsort(st[ok])
+    st, y = st[ok][o], np.log(vh[ok][o])
+    rel = ve[ok][o] / vh[ok][o]
+    rel = np.where(np.isfinite(rel) & (rel > 0), rel, DEFAULT_REL_ERR)
+    if not (np.isfinite(st_break) and st_break > 0):
+        return RiseReading(nan, nan, nan, nan, "no break to read above")
+    below = st < st_break
+    if below.sum() < 2:
+        return RiseReading(nan, nan, nan, nan,
+                           f"{int(below.sum())} point(s) below the break; a plateau needs 2")
+    w = 1.0 / rel[below] ** 2
+    c = float(np.sum(w * y[below]) / np.sum(w))
+    s2 = max(1.0, float(np.sum(w * (y[below] - c) ** 2)) / (below.sum() - 1))
+    var_c = s2 / float(np.sum(w))
+    z = (y - c) / np.sqrt(s2 * rel ** 2 + var_c)
+    hits = np.nonzero(~below & (z > n_sigma))[0]
+    if not len(hits):
+        return RiseReading(nan, nan, float(np.exp(c)), nan,
+                           f"no point above the break exceeds the plateau by {n_sigma:g} sigma")
+    i = int(hits[0])
+    return RiseReading(float(st[i]), float(st[i - 1]), float(np.exp(c)), float(z[i]), None)

@@ -9,7 +9,8 @@ claim                                  test
 u_c independent of St                  chi^2 of the u_c(St) values about their mean
 E-bar linear in u_inf above u_c        chi^2/dof of the eq. (6) fit at St = 10
 E-bar(St) peaks near the transition    St of the largest E-bar against the transition
-transition near St = 5 at u = 0.3      ln(St*/5) against its error
+transition near St = 5 at u = 0.3      ln(St*/5) against its error (onset of the rise)
+  ... read on the grid                 5 in the bracket of the first St above the plateau
 epsilon = 0.113 +- 0.017 (eq. 13)      (ours - paper) / combined error
 epsilon' = 0.175 +- 0.045 (eq. 16)     the same
 H-bar flat in the channeling phase     slope of H-bar against ln St over channeling
@@ -186,6 +187,35 @@ def transition_near(entry, paper_st=5.0):
                 f"is {first:g}")
     return _claim("transition near St = 5 (u = 0.3)", paper_st, v, e, z, _verdict_sigma(z),
                   why)
+
+
+def transition_read_near(reading, paper_st=5.0):
+    """Claim 'the transition is observed around St = 5' at u_inf = 0.3, read as the paper
+    reads its Fig. 6: the first simulated St whose V_H is above the channeling plateau
+    (:func:`~ase_fluidbed.analysis.transition.first_above_plateau`).
+
+    The paper's St = 5 is a point of a grid (0.1, 0.5, 1, 2, 5, 10, ...), so the reading
+    is known only to the bracket ``(previous, first]``: reproduced when the paper's value
+    lies in it, differs when it lies outside by a whole grid step or more, marginal else.
+    """
+    name = "transition near St = 5 (u = 0.3), read on the grid"
+    first = getattr(reading, "first", None)
+    if first is None or not math.isfinite(first):
+        return _claim(name, paper_st, None, None, None, UNRESOLVED,
+                      getattr(reading, "reason", None) or "no reading")
+    prev = reading.previous
+    why = (f"first simulated St with V_H above the plateau ({reading.plateau:.3g} a^2) "
+           f"by {reading.z_first:.1f} sigma: {first:g}; the transition lies in "
+           f"({prev:g}, {first:g}]")
+    if prev < paper_st <= first:
+        return _claim(name, paper_st, first, None, None, REPRODUCED,
+                      why + "; the paper's St lies in it")
+    # grid steps, in ln St, from the bracket to the paper's value
+    step = math.log(first / prev)
+    off = math.log(paper_st / first) if paper_st > first else math.log(prev / paper_st)
+    return _claim(name, paper_st, first, None, None,
+                  DIFFERS if off >= step * (1 - 1e-9) else MARGINAL,
+                  why + f"; the paper's St lies {off / step:.2g} bracket widths outside")
 
 
 def height_flat_in_channeling(stokes, H_mean, H_err, phase):
