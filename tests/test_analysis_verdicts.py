@@ -59,7 +59,7 @@ def test_transition_and_height_and_ch_claims():
     t = V.transition_near({"value": 5.0 * np.exp(0.1), "error": 5.0 * np.exp(0.1) * 0.3})
     assert t["sigma"] == pytest.approx(0.1 / 0.3) and t["verdict"] == "reproduced"
     onset = V.transition_near({"value": 2.0, "error": 0.5, "condition": {"first_rising": 5.0}})
-    assert onset["verdict"] == "differs" and "first simulated St on the rise is 5" in \
+    assert onset["verdict"] == "differs" and "first simulated St above it is 5" in \
         onset["reason"]
     from ase_fluidbed.analysis.transition import RiseReading
 

@@ -183,8 +183,8 @@ def transition_near(entry, paper_st=5.0):
     if first is not None:
         # the hinge gives the onset of the rise; a reader of V_H on a grid of St calls the
         # first point of intermediate V_H the transition: say which point that is
-        why += (f"; St* is the onset of the V_H rise, the first simulated St on the rise "
-                f"is {first:g}")
+        why += (f"; St* is the onset of the V_H rise extrapolated down to the plateau "
+                f"(the first simulated St above it is {first:g}; see the grid reading)")
     return _claim("transition near St = 5 (u = 0.3)", paper_st, v, e, z, _verdict_sigma(z),
                   why)
 
