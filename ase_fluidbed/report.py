@@ -256,7 +256,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         L += cell_height_section(agg, read_table(tall_csv), source=str(tall_cell),
                                  method=energy_method)
     if numerics is not None:
-        L += numerics_section(numerics)
+        L += numerics_section(numerics, fits=fits)
     if figs:
         L.append("## Figures\n")
         for name, f in figs.items():

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis.classify import ETA_MIN, MIN_VALUES, classify_grid
+from .analysis.paper import PAPER
 from .analysis.phases import PHASES
 from .analysis.summary import aggregate_points
 from .analysis.verdicts import (ch_proportional_to_flow, compare_value,
@@ -262,9 +263,63 @@ def claims_section(rows):
     return L
 
 
-def numerics_section(bench_json):
+def lubrication_claims_lines(block, fits):
+    """Markdown: what the lubrication range's measured effect at (u_inf 0.3, St 10) means
+    for the claims resting on each observable.
+
+    Parameters
+    ----------
+    block : dict
+        ``bench_throughput.json["lubrication"]``: setting -> ``{"rows": [...]}``.
+    fits : dict
+        ``fits.json`` (``D_H``, ``C_H``, ``A_E`` entries with ``value``).
+    """
+    by = {}
+    for name, res in (block or {}).items():
+        for r in res.get("rows", []):
+            by.setdefault(r["key"], []).append((name, r))
+    if not by:
+        return []
+
+    def span(key):
+        rows = by.get(key) or []
+        if not rows:
+            return None
+        name, r = max(rows, key=lambda x: abs(x[1]["relative"]))
+        return name, r
+
+    L = ["What the range does to the claims (one point, (0.3, 10); the grid's fits would "
+         "need the range varied over the grid, which was not run):"]
+    e = span("E_mean")
+    if e:
+        L.append(f"- Ē, and with it A_E of eq. (6), moves by up to "
+                 f"{100 * e[1]['relative']:+.0f} % ({e[0]}, {e[1]['z']:+.1f} σ); a change of "
+                 "Ē's scale alone leaves u_c (where Ē vanishes) and the St of Ē's peak "
+                 "where they are.")
+    h = span("H_mean")
+    dh = (fits or {}).get("D_H") or {}
+    if h and dh.get("value") is not None:
+        shift = h[1]["value"]["value"] - h[1]["base"]["value"]
+        paper = PAPER["D_H"]["value"]
+        L.append(f"- H̄ moves by at most {shift:+.2f} a ({h[0]}, {h[1]['z']:+.1f} σ), against "
+                 f"our D_H − the paper's = {dh['value'] - paper:+.2f} a: the range does not "
+                 "explain the D_H (eq. 18) difference.")
+    for key, what in (("D_x", "μ_e = u∞/D_x and ε of eq. (13)"),
+                      ("c4c2", "ε′ of eq. (16)")):
+        r = span(key)
+        if r:
+            L.append(f"- {r[1]['observable']}, behind {what}: up to "
+                     f"{100 * r[1]['relative']:+.0f} % ({r[0]}, {r[1]['z']:+.1f} σ); an "
+                     "Arrhenius exponent moves only if the change depends on u∞.")
+    L.append("")
+    return L
+
+
+def numerics_section(bench_json, fits=None):
     """Markdown: lubrication-range sensitivity and fast-vs-paper at the grid's corners,
-    from ``benchmarks/results/bench_throughput.json`` (``lubrication``, ``corners``)."""
+    from ``benchmarks/results/bench_throughput.json`` (``lubrication``, ``corners``);
+    with ``fits``, what the range's effect means for the claims
+    (:func:`lubrication_claims_lines`)."""
     p = Path(bench_json)
     if not p.exists():
         return ["## Sensitivity to the numerics\n", f"`{p}` not found.\n"]
@@ -300,6 +355,8 @@ def numerics_section(bench_json):
                          f"(p = {res['p_value']:.3g}), largest |z| {res['max_abs_z']:.2f} "
                          "| | | | | | | |")
         L.append("")
+        if block is d.get("lubrication") and fits is not None:
+            L += lubrication_claims_lines(block, fits)
     return L
 
 

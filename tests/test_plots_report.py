@@ -257,3 +257,19 @@ def test_phase_diagram_draws_each_grid_phase_with_its_own_symbol():
     assert {x.get_text() for x in labels} >= {"fixed", "channeling", "transition", "bubbling",
                                               "fluidized, C/B not resolved"}
     assert "unknown" not in {x.get_text() for x in labels}
+
+
+def test_lubrication_claims_compare_the_height_shift_with_the_dh_difference():
+    from ase_fluidbed.report_sections import lubrication_claims_lines
+
+    def row(key, obs, value, base):
+        return dict(key=key, observable=obs, value=dict(value=value, error=0.1),
+                    base=dict(value=base, error=0.1), relative=(value - base) / base,
+                    z=(value - base) / 0.1414)
+
+    block = {"lub5": {"rows": [row("E_mean", "Ē", 0.15, 0.2), row("H_mean", "H̄", 25.8, 25.5)]},
+             "lub6": {"rows": [row("E_mean", "Ē", 0.14, 0.2), row("H_mean", "H̄", 26.0, 25.5)]}}
+    text = "\n".join(lubrication_claims_lines(block, {"D_H": {"value": 20.1}}))
+    # the largest change of each observable is quoted, against D_H - 16.51 = +3.59 a
+    assert "-30 % (lub6" in text and "+0.50 a (lub6" in text and "+3.59 a" in text
+    assert lubrication_claims_lines({}, {}) == []
