@@ -154,8 +154,10 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
 
     from .report_sections import (cell_height_section, claims, claims_section, classify_table,
                                   collision_health_section, epsilon_window_scan,
-                                  epsilon_window_section, numerics_section, phase_section,
-                                  phases_record, transition_definitions_section)
+                                  epsilon_window_section, mixed_settings_lines, numerics_section,
+                                  phase_section,
+                                  note_epsilon_window, phases_record,
+                                  transition_definitions_section)
 
     rd = Path(results_dir)
     t = read_table(rd / "summary.csv") if table is None else table
@@ -170,6 +172,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     fits["claims"] = verdicts
     eps_scan = epsilon_window_scan(rd / "points", agg, stokes=stokes_ref)
     fits["epsilon"]["by_window"] = eps_scan
+    note_epsilon_window(verdicts, eps_scan)
     write_fits(rd, fits)
     figs = {}
     if figures:
@@ -203,10 +206,10 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
         L.append("Run settings: " + "; ".join(
             f"{k} = {', '.join(_fmt_setting(v) for v in vals) or 'default'}"
             for k, vals in run_settings.items()) + ".\n")
+    L.extend(mixed_settings_lines(t))
     L.extend(collision_health_section(t))
     L += claims_section(verdicts)
     L += phase_section(agg, grid)
-    L += transition_definitions_section(agg, grid)
     L += transition_definitions_section(agg, grid)
     L.append("## Paper vs this run\n")
     L.append("| quantity | paper | this run ± error | settings |")

@@ -165,8 +165,10 @@ def transition_definitions_section(agg, grid):
         cells = [f"{h.st_transition:.3g} ×÷ {math.exp(h.sigma_ln):.2f}"]
         for method in ("steepest", "geometric-mean"):
             e = transition_stokes(st, vh, ve, method=method).entry("st_transition")
-            cells.append(_num(e.get("value"), e.get("error")) if e.get("value") is not None
-                         else f"— ({e.get('reason')})")
+            v, err = e.get("value"), e.get("error")
+            # the error is St* sigma_ln of a log-scale quantity: shown as a factor
+            cells.append(f"{v:.3g} ×÷ {math.exp(err / v):.2f}" if v is not None and err
+                         else _num(v) if v is not None else f"— ({e.get('reason')})")
         r = _line_reading(line, h.st_transition)
         cells.append(f"({r.previous:g}, {r.first:g}] ({r.z_first:.1f}σ)"
                      if r is not None and r.reason is None
@@ -205,7 +207,12 @@ def claims(fits, results, agg, *, flow_ref=0.3):
         tr = st_t if math.isclose(u, flow_ref) else _line_transition(line)
         c = energy_peak_near_transition(line["stokes"], line["E_mean"], line["E_err"],
                                         tr.get("value"), tr.get("error"))
-        c["claim"] += f" (u∞ = {u:g})"
+        # the paper shows Ē(St) at u = 0.3 only (Fig. 7); the other lines extend it
+        c["claim"] += f" (u∞ = {u:g})" + ("" if math.isclose(u, flow_ref)
+                                          else ", beyond the paper's Fig. 7")
+        r = _line_reading(line, tr.get("value"))
+        if r is not None and r.reason is None:
+            c["reason"] += f"; the grid reading puts the transition in ({r.previous:g}, {r.first:g}]"
         out.append(c)
     out.append(transition_near(st_t))
     out.append(transition_read_near(_line_reading(_line(agg, flow_ref), st_t.get("value"))))
@@ -214,11 +221,30 @@ def claims(fits, results, agg, *, flow_ref=0.3):
     line = _line(agg, flow_ref)
     if len(line.get("stokes", [])):
         out.append(height_flat_in_channeling(line["stokes"], line["H_mean"], line["H_err"],
-                                             line["phase"]))
+                                             line["phase"],
+                                             c_h=(fits.get("C_H") or {}).get("value")))
     out.append(compare_value("C_H", fits.get("C_H") or {}))
     out.append(compare_value("D_H", fits.get("D_H") or {}))
     out.append(ch_proportional_to_flow((fits.get("C_H") or {}).get("vs_flow")))
     return out
+
+
+def note_epsilon_window(rows, scan):
+    """Append to the ε claim of ``rows`` (from :func:`claims`) the span of ε over the
+    estimator windows of ``scan`` (:func:`epsilon_window_scan`): the paper does not state
+    the window of its D_p, and ε depends on it more than on our error."""
+    vals = [(k, v) for k in ("x", "x+z") for v in ((scan or {}).get(k) or {}).get("eps", [])
+            if v is not None and math.isfinite(v)]
+    if not vals:
+        return rows
+    lo, hi = min(v for _, v in vals), max(v for _, v in vals)
+    t = (scan or {}).get("lengths") or []
+    for r in rows:
+        if r["claim"] == "epsilon":
+            r["reason"] += (f"; the paper does not state its D_p window: over segments of "
+                            f"{min(t):g}–{max(t):g} a/U0, from D_x or D_x + D_z, ε spans "
+                            f"{lo:+.3f} … {hi:+.3f} (section 'ε and the window')")
+    return rows
 
 
 def _line_reading(line, st_break):
@@ -371,6 +397,50 @@ def _relative(row):
         # without meaning (it printed +1.5e9 % for a settled bed's D_x); z still tells
         return "— (base not resolved from 0 at 2σ)"
     return f"{100 * row['relative']:+.1f} %"
+
+
+def mixed_settings_lines(table, key="settings.run.dt"):
+    """Markdown: the runs per value of the setting ``key`` and the points whose seeds were
+    run with different values of it (their seed average mixes two models, and the
+    difference inflates the seed scatter instead of showing as a bias).
+
+    Parameters
+    ----------
+    table : dict of str -> array_like
+        The per-run table (:func:`~ase_fluidbed.analysis.summary.read_table`).
+    key : str
+        A column of it.
+    """
+    if key not in table:
+        return []
+    vals = np.asarray(table[key], dtype=object)
+    ok = np.asarray(table.get("status", ["ok"] * len(vals)), dtype=object) == "ok"
+    counts = {}
+    groups = {}
+    for u, st, v, k in zip(table["flow"], table["stokes"], vals, ok):
+        if not k:
+            continue
+        counts[v] = counts.get(v, 0) + 1
+        groups.setdefault(_key(u, st), set()).add(v)
+    name = key.rsplit(".", 1)[-1]
+    L = [f"Runs by {name}: " + ", ".join(f"{_fmt_value(v)}: {n}"
+                                         for v, n in sorted(counts.items(), key=str)) + "."]
+    mixed = sorted(k for k, g in groups.items() if len(g) > 1)
+    if mixed:
+        L.append(f"**{len(mixed)} point(s) average seeds run at different {name}**: "
+                 + ", ".join(f"(u∞ {u:g}, St {s:g}: "
+                             + "/".join(_fmt_value(v) for v in sorted(groups[(u, s)], key=str))
+                             + ")" for u, s in mixed)
+                 + ": their seed averages mix both settings.")
+    L.append("")
+    return L
+
+
+def _fmt_value(v):
+    try:
+        return f"{float(v):g}"
+    except (TypeError, ValueError):
+        return str(v)
 
 
 def collision_health_section(table):

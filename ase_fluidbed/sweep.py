@@ -50,6 +50,7 @@ from pathlib import Path
 
 
 from .aliases import KNOB_ALIASES, normalize_settings, rename_aliases
+from .analysis.paper import PAPER_FLOWS, PAPER_STOKES  # noqa: F401 - the paper's grid
 from .analysis.summary import write_table
 from .io.records import jsonable as _jsonify
 from .io.records import write_json_atomic  # noqa: F401 - part of this module's API
@@ -57,9 +58,6 @@ from .presets import DEFAULT_PRESET
 
 DEFAULT_OUT = os.path.join("results", "paper_quick")
 
-#: The paper's grid (Sec. III A: 0.05 <= u_inf <= 0.8, 0.1 <= St <= 100; Fig. 1).
-PAPER_FLOWS = (0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6, 0.8)
-PAPER_STOKES = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
 
 #: The quick grid: the lines of the paper's figures.  St = 10 against u_inf (Figs. 5, 10,
 #: 12: u_c, A_E, epsilon, epsilon'), u_inf = 0.3 against St (Figs. 6, 7, 11, 13, 14: V_H,

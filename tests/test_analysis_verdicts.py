@@ -57,9 +57,16 @@ def test_energy_peak_against_transition():
 
 def test_transition_and_height_and_ch_claims():
     t = V.transition_near({"value": 5.0 * np.exp(0.1), "error": 5.0 * np.exp(0.1) * 0.3})
-    assert t["sigma"] == pytest.approx(0.1 / 0.3) and t["verdict"] == "reproduced"
-    onset = V.transition_near({"value": 2.0, "error": 0.5, "condition": {"first_rising": 5.0}})
-    assert onset["verdict"] == "differs" and "first simulated St above it is 5" in \
+    # the paper reads 5 off a grid ... 2, 5, 10 ...: it is known to ln(10/2) / 2 / sqrt(12)
+    paper_ln = np.log(10 / 2) / 2 / np.sqrt(12)
+    assert t["sigma"] == pytest.approx(0.1 / np.hypot(0.3, paper_ln)) and \
+        t["verdict"] == "reproduced"
+    from ase_fluidbed.analysis.paper import grid_sigma_ln
+
+    assert grid_sigma_ln(0.1) == pytest.approx(np.log(0.5 / 0.1) / 2 / np.sqrt(12))
+    assert grid_sigma_ln(3.0) is None
+    onset = V.transition_near({"value": 1.5, "error": 0.3, "condition": {"first_rising": 2.0}})
+    assert onset["verdict"] == "differs" and "first simulated St above it is 2" in \
         onset["reason"]
     from ase_fluidbed.analysis.transition import RiseReading
 

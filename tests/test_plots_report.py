@@ -273,3 +273,17 @@ def test_lubrication_claims_compare_the_height_shift_with_the_dh_difference():
     # the largest change of each observable is quoted, against D_H - 16.51 = +3.59 a
     assert "-30 % (lub6" in text and "+0.50 a (lub6" in text and "+3.59 a" in text
     assert lubrication_claims_lines({}, {}) == []
+
+
+def test_mixed_settings_lines_name_the_points_whose_seeds_differ():
+    from ase_fluidbed.report_sections import mixed_settings_lines
+
+    t = {"flow": np.array([0.3, 0.3, 0.3, 0.4]), "stokes": np.array([1.0, 1.0, 10.0, 1.0]),
+         "settings.run.dt": np.array([0.35, 0.5, 0.5, 0.5], dtype=object),
+         "status": np.array(["ok"] * 4, dtype=object)}
+    text = "\n".join(mixed_settings_lines(t))
+    assert "0.35: 1, 0.5: 3" in text
+    assert "1 point(s)" in text and "(u∞ 0.3, St 1: 0.35/0.5)" in text
+    assert "St 10" not in text and "0.4" not in text
+    t["settings.run.dt"][0] = 0.5
+    assert "point(s)" not in "\n".join(mixed_settings_lines(t))

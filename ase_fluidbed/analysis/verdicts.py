@@ -32,7 +32,7 @@ import numpy as np
 from scipy import stats
 
 from .fits import fit_linear
-from .paper import PAPER
+from .paper import PAPER, grid_sigma_ln
 from .phases import CHANNELING
 
 REPRODUCED, DIFFERS, MARGINAL, UNRESOLVED = ("reproduced", "differs", "marginal",
@@ -163,10 +163,11 @@ def energy_peak_near_transition(stokes, E_mean, E_err, st_transition, st_err):
         return _claim("E-bar(St) peaks near the transition", "peak at transition",
                       float(st[k]), None, None, UNRESOLVED, why + "; no resolved peak")
     near = s_hi >= lo and s_lo <= hi
+    span = (f"St* +- sigma = [{s_lo:.3g}, {s_hi:.3g}] {'overlaps' if near else 'misses'} "
+            f"the peak's neighbour interval [{lo:g}, {hi:g}]")
     return _claim("E-bar(St) peaks near the transition", "peak at transition",
                   float(st[k]), None, None, REPRODUCED if near else DIFFERS,
-                  why + ("; the transition lies between the peak's neighbours" if near
-                         else "; the transition lies outside the peak's neighbours"))
+                  why + "; " + span)
 
 
 def transition_near(entry, paper_st=5.0):
@@ -176,9 +177,11 @@ def transition_near(entry, paper_st=5.0):
         return _claim("transition near St = 5 (u = 0.3)", paper_st, v, e, None, UNRESOLVED,
                       entry.get("reason") or "no error")
     sig_ln = e / v
-    z = math.log(v / paper_st) / sig_ln
+    # the paper gives no error, but reads St = 5 off its grid: that spacing is its error
+    sig_paper = grid_sigma_ln(paper_st) or 0.0
+    z = math.log(v / paper_st) / math.hypot(sig_ln, sig_paper)
     why = (f"ln(St*/5) = {math.log(v / paper_st):+.2f} against sigma_ln = {sig_ln:.2f} "
-           "(the paper gives no error)")
+           f"(ours) + {sig_paper:.2f} (the paper's grid reading, no error stated)")
     first = (entry.get("condition") or {}).get("first_rising")
     if first is not None:
         # the hinge gives the onset of the rise; a reader of V_H on a grid of St calls the
@@ -218,9 +221,10 @@ def transition_read_near(reading, paper_st=5.0):
                   why + f"; the paper's St lies {off / step:.2g} bracket widths outside")
 
 
-def height_flat_in_channeling(stokes, H_mean, H_err, phase):
+def height_flat_in_channeling(stokes, H_mean, H_err, phase, c_h=None):
     """Claim 'H-bar is almost constant in the channeling phase' (Sec. IV, Fig. 14):
-    the slope of H-bar against ln St over the channeling points of one line."""
+    the slope of H-bar against ln St over the channeling points of one line (``c_h``,
+    our bubbling slope C_H [a] if given, is quoted beside it)."""
     ph = np.asarray(phase, dtype=object)
     m = (ph == CHANNELING) & np.isfinite(np.asarray(H_mean, float))
     if m.sum() < 3:
@@ -234,8 +238,8 @@ def height_flat_in_channeling(stokes, H_mean, H_err, phase):
                       r.reason or "no slope error")
     z = s / e
     return _claim("H-bar flat in the channeling phase", 0.0, s, e, z, _verdict_sigma(z),
-                  f"dH/dln St = {s:.3g} +- {e:.2g} a over {int(m.sum())} points "
-                  f"(bubbling: C_H = 3.09 a)")
+                  f"dH/dln St = {s:.3g} +- {e:.2g} a over {int(m.sum())} points"
+                  + ("" if c_h is None else f" (bubbling: C_H = {c_h:.3g} a)"))
 
 
 def ch_proportional_to_flow(vs_flow):
