@@ -98,7 +98,9 @@ def phase_section(agg, grid):
          "**Channeling** against **bubbling**: line by line in u∞, as the paper does "
          "(Fig. 6), where V_H(St) leaves its small-St plateau — the hinge fit "
          "ln V_H = c + b·max(0, ln St − ln St*) (`analysis.transition`), accepted when it "
-         "beats one power law (F-test p < 0.01) with a resolved rise (b > 3σ). Points more "
+         "beats one power law (p < 0.01, a parametric bootstrap of the F statistic under the "
+         "line, the break searched again in each draw) with a resolved rise (b > 3σ). "
+         "Points more "
          "than 1σ (in ln St) below St* are channeling, above it bubbling, within it "
          "transition; a line without a resolved break stays 'fluidized'. The other "
          "features are reported, without a vote; their histograms are in "
@@ -119,7 +121,7 @@ def phase_section(agg, grid):
         L.append(f"| {names[k]} | {len(c[k].values)} | {c[k].threshold:.3g} | "
                  f"{c[k].eta:.3f} | {role} |")
     L += ["\nHinge fits of V_H(St), one per u∞ line:\n",
-          "| u∞ | points | St* | ×÷ (e^σ) | plateau V_H [a²] | slope b | F-test p | "
+          "| u∞ | points | St* | ×÷ (e^σ) | plateau V_H [a²] | slope b | p (bootstrap) | "
           "χ²/dof | break |", "|---|---|---|---|---|---|---|---|---|"]
     for u, h in sorted(grid.lines.items()):
         red = h.chi2 / h.dof if h.dof > 0 else float("nan")

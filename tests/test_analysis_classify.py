@@ -190,3 +190,27 @@ def test_first_above_plateau_reads_the_grid_as_the_paper_reads_fig6():
     assert first_above_plateau(st, vh, 0.1 * vh, st_break=0.3).reason is not None
     flat = first_above_plateau(st, np.full(9, 0.2), np.full(9, 0.02), st_break=1.7)
     assert np.isnan(flat.first) and "no point" in flat.reason
+
+
+def test_break_p_value_is_a_bootstrap_under_the_line():
+    from ase_fluidbed.analysis import transition as T
+
+    x = np.log([0.1, 0.5, 1, 2, 5, 10, 20, 50, 100])
+    w = np.full(9, 1 / 0.1 ** 2)
+    grid = np.linspace(x[1], x[-2], 40)
+
+    def p_of(y, seed):
+        chi = min(T._wls(np.column_stack([np.ones(9), np.clip(x - xb, 0, None)]), y, w)[2]
+                  for xb in grid)
+        line = T._wls(np.column_stack([np.ones(9), x]), y, w)[2]
+        F = max(line - chi, 0.0) / (chi / 6)
+        return T._p_break_bootstrap(x, y, w, grid, F, n_boot=200, seed=seed)
+
+    rng = np.random.default_rng(3)
+    # a clear break: no draw of the line reaches its F
+    hinge = np.log(0.2) + 1.2 * np.clip(x - np.log(3.0), 0, None)
+    assert p_of(hinge + 0.1 * rng.standard_normal(9), 0) == pytest.approx(1 / 201)
+    # a flat line (the null the hinge nests): p is roughly uniform, 1 in 5 below 0.2
+    ps = np.array([p_of(0.1 * rng.standard_normal(9), s) for s in range(80)])
+    assert 0.05 < np.mean(ps < 0.2) < 0.4, np.mean(ps < 0.2)
+    assert 0.3 < np.median(ps) < 0.75

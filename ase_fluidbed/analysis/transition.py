@@ -16,9 +16,12 @@ model is linear in ``(c, b)``; weighted least squares (weights ``1/sigma_ln^2``,
 ``ln St*`` with at least two points on each side of the break.
 
 A break is *supported* when the hinge beats the straight line ``ln V_H = c + b ln St``
-(the same number of points, one parameter fewer) by an F-test at ``p < P_BREAK``
-(residual variance from the hinge fit, so error bars that are too small do not make
-every kink significant) and the rise is resolved, ``b > 3 sigma_b``.  The error of
+(the same number of points, one parameter fewer) at ``p < P_BREAK`` and the rise is
+resolved, ``b > 3 sigma_b``.  The statistic is ``F = (chi2_line - chi2_hinge) /
+(chi2_hinge / dof)`` (residual variance from the hinge fit, so error bars that are too
+small do not make every kink significant); its p-value comes from a parametric bootstrap
+under the fitted line with the break searched again in every draw, because the break
+was searched for and the two models are not nested, so F(1, dof) does not apply.  The error of
 ``ln St*`` is the half-width of the profile interval ``chi2(ln St*) <= chi2_min + s^2``,
 ``s^2 = max(1, chi2_min / dof)`` (Birge-scaled Delta chi2 = 1), combined in quadrature
 with the grid resolution ``Delta ln St / sqrt(12)`` of the two simulated ``St`` that
@@ -41,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-#: F-test level below which the hinge is preferred to a straight line.
+#: p-value (bootstrap of F) below which the hinge is preferred to a straight line.
 P_BREAK = 0.01
 
 #: Points a line needs: two on each side of the break and one degree of freedom.
@@ -49,6 +52,16 @@ MIN_LINE_POINTS = 5
 
 #: Relative error assumed for ``V_H`` where a point has none (blocking failed).
 DEFAULT_REL_ERR = 0.3
+
+#: Floor of the relative error of ``V_H``.  A blocking error below 0.1 % of a variance
+#: from a few thousand a/U0 means the estimate degenerated (a series at rest, a constant
+#: segment), and weights 1e30 apart would leave the weighted least squares with no
+#: significant digits.
+MIN_REL_ERR = 1e-3
+
+#: Draws of the parametric bootstrap behind ``HingeFit.p_break`` (p resolved to ~5e-4,
+#: twenty times finer than :data:`P_BREAK`).
+BOOTSTRAP_DRAWS = 2000
 
 #: Combined errors by which a point must exceed the plateau to be read as on the rise:
 #: the verdicts' "differs" level (one-sided p ~ 1e-3), so a reading is as strict as a claim.
@@ -72,10 +85,14 @@ class HingeFit(NamedTuple):
     chi2: float
     dof: int
     p_break: float
-    """F-test p-value of the hinge against a straight line (small: a break)."""
+    """p-value of the hinge against a straight line (small: a break), from a parametric
+    bootstrap of the F statistic under the line (:func:`_p_break_bootstrap`)."""
     supported: bool
     n_points: int
     reason: str | None
+    p_break_f: float = float("nan")
+    """The same statistic's p-value from F(1, dof), which ignores that the break was
+    searched for (too small: the Davies problem); kept for comparison."""
 
 
 def _wls(X, y, w):
@@ -86,6 +103,44 @@ def _wls(X, y, w):
     r = yy - A @ coef
     cov = np.linalg.pinv(A.T @ A)
     return coef, cov, float(r @ r)
+
+
+def _residual_projectors(x, w, grid):
+    """``(K, n, n)`` projectors onto the weighted residuals of the hinge at each trial
+    break of ``grid``, and ``(n, n)`` for the straight line."""
+    n = len(x)
+    sw = np.sqrt(w)
+    eye = np.eye(n)
+
+    def proj(X):
+        A = X * sw[:, None]
+        return eye - A @ np.linalg.pinv(A)
+
+    hinge = np.stack([proj(np.column_stack([np.ones(n), np.clip(x - xb, 0.0, None)]))
+                      for xb in grid])
+    return hinge, proj(np.column_stack([np.ones(n), x]))
+
+
+def _p_break_bootstrap(x, y, w, grid, F_obs, *, n_boot=BOOTSTRAP_DRAWS, seed=0):
+    """p-value of ``F_obs`` under the straight line, with the break searched again on
+    ``grid`` in every draw: lines ``ln V_H`` drawn from the weighted straight-line fit
+    with Gaussian errors ``sqrt(s^2 / w)`` (``s^2`` its Birge factor, at least 1).  The
+    F(1, dof) law would hold for a break fixed in advance; searching for it makes large F
+    more likely under the null (Davies 1987, Biometrika 74, 33)."""
+    n = len(x)
+    dof = n - 3
+    P_h, P_l = _residual_projectors(x, w, grid)
+    sw = np.sqrt(w)
+    A = np.column_stack([np.ones(n), x]) * sw[:, None]
+    coef = np.linalg.lstsq(A, y * sw, rcond=None)[0]
+    r = y * sw - A @ coef
+    s2 = max(1.0, float(r @ r) / (n - 2))
+    rng = np.random.default_rng(seed)
+    Y = (A @ coef)[None, :] + math.sqrt(s2) * rng.standard_normal((n_boot, n))
+    chi_l = np.einsum("bi,ij,bj->b", Y, P_l, Y)
+    chi_h = np.einsum("bi,kij,bj->bk", Y, P_h, Y).min(axis=1)
+    F = np.maximum(chi_l - chi_h, 0.0) / np.maximum(chi_h / dof, 1e-300)
+    return float((1 + np.count_nonzero(F >= F_obs)) / (n_boot + 1))
 
 
 def _nan(n, reason):
@@ -124,7 +179,7 @@ def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
     o = np.argsort(st[ok])
     x, y = np.log(st[ok][o]), np.log(vh[ok][o])
     rel = (ve[ok][o] / vh[ok][o])
-    rel = np.where(np.isfinite(rel) & (rel > 0), rel, DEFAULT_REL_ERR)
+    rel = np.where(np.isfinite(rel) & (rel > 0), np.maximum(rel, MIN_REL_ERR), DEFAULT_REL_ERR)
     w = 1.0 / rel ** 2
     if np.ptp(x) <= 0:
         return _nan(n, "all points at one St")
@@ -147,19 +202,20 @@ def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
     b, b_err = float(coef[1]), float(math.sqrt(cov[1, 1] * s2))
     chi2_line = _wls(np.column_stack([np.ones(n), x]), y, w)[2]
     if chi2_line <= 1e-12 * n:        # one power law fits exactly: nothing to break
-        p = 1.0
+        p = p_f = 1.0
     else:
         F = max(chi2_line - chi2, 0.0) / max(chi2 / dof, 1e-300)
-        p = float(f_dist.sf(F, 1, dof))
+        p_f = float(f_dist.sf(F, 1, dof))
+        p = _p_break_bootstrap(x, y, w, grid, F)
     supported = bool(p < P_BREAK and b > 3.0 * b_err)
     reason = None
     if not supported:
         reason = (f"no resolved break: V_H(St) is as well described by one power law "
-                  f"(F-test p = {p:.2g})" if p >= P_BREAK else
+                  f"(bootstrap p = {p:.2g})" if p >= P_BREAK else
                   f"the rise above the break is not resolved (slope {b:.2g} +- {b_err:.2g})")
     first = float(st[ok][o][x > xb].min())
     return HingeFit(float(math.exp(xb)), sigma_ln, float(math.exp(coef[0])), b, b_err,
-                    first, chi2, dof, p, supported, n, reason)
+                    first, chi2, dof, p, supported, n, reason, p_f)
 
 
 def hinge_curve(fit, stokes):
@@ -213,7 +269,7 @@ def first_above_plateau(stokes, V_H, V_H_err, st_break, *, n_sigma=RISE_SIGMA):
     o = np.argsort(st[ok])
     st, y = st[ok][o], np.log(vh[ok][o])
     rel = ve[ok][o] / vh[ok][o]
-    rel = np.where(np.isfinite(rel) & (rel > 0), rel, DEFAULT_REL_ERR)
+    rel = np.where(np.isfinite(rel) & (rel > 0), np.maximum(rel, MIN_REL_ERR), DEFAULT_REL_ERR)
     if not (np.isfinite(st_break) and st_break > 0):
         return RiseReading(nan, nan, nan, nan, "no break to read above")
     below = st < st_break
