@@ -19,8 +19,8 @@ from .analysis.phases import PHASES
 from .analysis.summary import aggregate_points
 from .analysis.verdicts import (ch_proportional_to_flow, compare_value,
                                 energy_linear_above_uc, energy_peak_near_transition,
-                                height_flat_in_channeling, transition_near, transition_read_near,
-                                uc_independent_of_stokes)
+                                height_fit_jointly, height_flat_in_channeling, transition_near,
+                                transition_read_near, uc_independent_of_stokes)
 
 
 def _key(u, s):
@@ -227,6 +227,7 @@ def claims(fits, results, agg, *, flow_ref=0.3):
                                              c_h=(fits.get("C_H") or {}).get("value")))
     out.append(compare_value("C_H", fits.get("C_H") or {}))
     out.append(compare_value("D_H", fits.get("D_H") or {}))
+    out.append(height_fit_jointly(fits.get("C_H") or {}))
     out.append(ch_proportional_to_flow((fits.get("C_H") or {}).get("vs_flow")))
     return out
 

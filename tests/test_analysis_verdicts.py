@@ -87,3 +87,23 @@ def test_transition_and_height_and_ch_claims():
     assert grow["verdict"] == "differs"
     c = V.ch_proportional_to_flow({"intercept": {"value": 0.5, "error": 0.1}, "flows": [0.2]})
     assert c["verdict"] == "differs"
+
+
+def test_height_fit_jointly_uses_the_covariance():
+    # a fit 2 sigma off in both parameters, along their correlation (rho = -0.9): each is
+    # "marginal" alone, together they are one correlated 2-sigma shift only if the signs
+    # follow the correlation
+    sc, sd = 0.1, 0.3
+    cov = [[sc ** 2, -0.9 * sc * sd], [-0.9 * sc * sd, sd ** 2]]
+    along = {"params": {"C_H": {"value": 3.087 + 2 * sc}, "D_H": {"value": 16.51 - 2 * sd}},
+             "cov": cov}
+    across = {"params": {"C_H": {"value": 3.087 + 2 * sc}, "D_H": {"value": 16.51 + 2 * sd}},
+              "cov": cov}
+    c_tot = np.array(cov) + np.diag([0.055 ** 2, 0.14 ** 2])
+    for e, sign in ((along, -1), (across, 1)):
+        d = np.array([2 * sc, sign * 2 * sd])
+        r = V.height_fit_jointly(e)
+        assert f"chi^2 = {d @ np.linalg.solve(c_tot, d):.3g}" in r["reason"]
+    assert V.height_fit_jointly(along)["verdict"] == "reproduced"
+    assert V.height_fit_jointly(across)["verdict"] == "differs"
+    assert V.height_fit_jointly({"params": {}})["verdict"] == "not resolved"

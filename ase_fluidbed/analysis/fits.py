@@ -89,7 +89,10 @@ class FitResult:
                "chi2_red": (float(self.chi2 / self.dof) if self.dof > 0
                             and np.isfinite(self.chi2) else None),
                "params": {k: {"value": _f(self.params.get(k)), "error": _f(self.errors.get(k))}
-                          for k in self.params}}
+                          for k in self.params},
+               # the parameters' covariance, rows and columns in the order of "params"
+               "cov": (None if self.cov is None or not np.all(np.isfinite(self.cov))
+                       else np.asarray(self.cov, float).tolist())}
         if out["value"] is None and out["reason"] is None:
             out["reason"] = "fit failed"
         if extra:

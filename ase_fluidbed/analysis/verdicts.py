@@ -16,6 +16,7 @@ epsilon' = 0.175 +- 0.045 (eq. 16)     the same
 H-bar flat in the channeling phase     slope of H-bar against ln St over channeling
 C_H = 3.087 +- 0.055 (eq. 18)          (ours - paper) / combined error
 D_H = 16.51 +- 0.14 (eq. 18)           the same
+C_H and D_H together                   chi^2 of both with the fit's covariance
 C_H proportional to u_inf              intercept of C_H(u_inf) against 0
 =====================================  ==============================================
 
@@ -240,6 +241,32 @@ def height_flat_in_channeling(stokes, H_mean, H_err, phase, c_h=None):
     return _claim("H-bar flat in the channeling phase", 0.0, s, e, z, _verdict_sigma(z),
                   f"dH/dln St = {s:.3g} +- {e:.2g} a over {int(m.sum())} points"
                   + ("" if c_h is None else f" (bubbling: C_H = {c_h:.3g} a)"))
+
+
+def height_fit_jointly(entry):
+    """Claim 'H-bar = C_H ln St + D_H with C_H = 3.087 +- 0.055, D_H = 16.51 +- 0.14'
+    (eq. 18, Fig. 14) as one test: the two fitted parameters are strongly correlated
+    (D_H is the intercept at St = 1, outside the bubbling points), so their separate
+    sigma-distances overstate the evidence.  chi^2 = d^T (C_ours + C_paper)^-1 d for
+    2 dof, the paper's errors taken as independent (it gives no covariance)."""
+    name = "C_H and D_H jointly (eq. 18)"
+    par = (entry or {}).get("params") or {}
+    cov = (entry or {}).get("cov")
+    if cov is None or "C_H" not in par or "D_H" not in par or \
+            par["C_H"].get("value") is None or par["D_H"].get("value") is None:
+        return _claim(name, None, None, None, None, UNRESOLVED, "no covariance of the fit")
+    keys = list(par)
+    i, j = keys.index("C_H"), keys.index("D_H")
+    c = np.asarray(cov, float)[np.ix_([i, j], [i, j])]
+    d = np.array([par["C_H"]["value"] - PAPER["C_H"]["value"],
+                  par["D_H"]["value"] - PAPER["D_H"]["value"]])
+    c_tot = c + np.diag([PAPER["C_H"]["error"] ** 2, PAPER["D_H"]["error"] ** 2])
+    chi2 = float(d @ np.linalg.solve(c_tot, d))
+    p = float(stats.chi2.sf(chi2, 2))
+    rho = float(c[0, 1] / math.sqrt(c[0, 0] * c[1, 1]))
+    return _claim(name, "3.087, 16.51", None, None, None, _verdict_p(p),
+                  f"chi^2 = {chi2:.3g} for 2 dof (p = {p:.2g}); correlation of our C_H and "
+                  f"D_H {rho:+.2f}")
 
 
 def ch_proportional_to_flow(vs_flow):
