@@ -110,8 +110,10 @@ def uc_independent_of_stokes(by_stokes):
                  f"{slope.errors.get('slope', float('nan')):.2g}")
     return _claim("u_c independent of St", "independent", mean,
                   float(1 / math.sqrt(np.sum(w))), None, _verdict_p(p),
-                  f"chi^2 = {chi2:.3g} for {len(u) - 1} dof (p = {p:.3g}) about the mean, "
-                  f"{len(u)} St values{extra}")
+                  f"this work: the weighted mean of u_c(St) (the St = 10 fit alone is in "
+                  f"'Paper vs this run'); chi^2 = {chi2:.3g} for {len(u) - 1} dof "
+                  f"(p = {p:.3g}) about the mean, {len(u)} St values{extra}; the u_c errors "
+                  "are Birge-inflated where eq. (6) fits badly, so this test has low power")
 
 
 def energy_linear_above_uc(fit_result):
