@@ -123,10 +123,17 @@ def energy_linear_above_uc(fit_result):
         return _claim("E-bar linear in u_inf above u_c", "linear", None, None, None,
                       UNRESOLVED, getattr(r, "reason", None) or "no eq. (6) fit")
     p = float(stats.chi2.sf(r.chi2, r.dof))
+    worst = ""
+    if r.x is not None and r.yerr is not None and len(r.x):
+        # which points carry the chi^2: a misfit at one end is not a curved law
+        z = (np.asarray(r.y, float) - r.predict(r.x)) / np.asarray(r.yerr, float)
+        k = np.argsort(-np.abs(z))[:2]
+        worst = "; largest residuals " + ", ".join(
+            f"u = {r.x[i]:g}: {z[i]:+.1f} sigma" for i in k if np.isfinite(z[i]))
     return _claim("E-bar linear in u_inf above u_c", "linear", float(r.chi2 / r.dof), None,
                   None, _verdict_p(p),
                   f"chi^2/dof = {r.chi2 / r.dof:.3g} ({r.dof} dof, p = {p:.3g}) over "
-                  f"{r.n_points} fluidized points at St = {r.condition.get('stokes')}")
+                  f"{r.n_points} fluidized points at St = {r.condition.get('stokes')}{worst}")
 
 
 def energy_peak_near_transition(stokes, E_mean, E_err, st_transition, st_err):
