@@ -42,12 +42,12 @@ def test_energy_linearity_from_the_fit():
     bent = fit_energy_flow(u, 0.8 * (u - 0.09) - 1.5 * (u - 0.3) ** 2, 0.002 * np.ones(5),
                            method="fluidized", condition={"stokes": 10})
     assert V.energy_linear_above_uc(bent)["verdict"] == "differs"
-    # one point pulled 10 sigma down is named first among the residuals
+    # a middle point pulled 10 sigma down is named first among the residuals
     kink = 0.8 * (u - 0.09)
-    kink[-1] -= 0.02
+    kink[2] -= 0.02
     r = V.energy_linear_above_uc(fit_energy_flow(u, kink, 0.002 * np.ones(5),
                                                  method="fluidized", condition={"stokes": 10}))
-    assert f"largest residuals u = {u[-1]:g}: -" in r["reason"]
+    assert f"largest residuals u = {u[2]:g}: -" in r["reason"]
 
 
 def test_energy_peak_against_transition():
