@@ -358,15 +358,16 @@ def numerics_section(bench_json, fits=None):
          "`benchmarks/accuracy_runs.py`: seeds × 1000 a/U0 after a 400 a/U0 transient, each "
          "value the mean over seeds with the larger of the blocking and seed-scatter "
          "errors).\n"]
-    # at the corners: the step the full grid ran with (0.5 at every St) and the preset's
-    # present rule (0.35 at 1 <= St < 10, 0.25 below); bench_throughput.md has the others
+    # at the corners: the preset's rule (0.35 at 1 <= St < 10, 0.25 below) and 0.5 at every
+    # St (the grid's first run); bench_throughput.md has the other steps
     corners = {k: v for k, v in (d.get("corners") or {}).items()
                if k in ("fast", "fast:timestep=0.5") and v.get("rows")}
     for title, block in (("Lubrication range against the fast preset's 4 a, "
                           "u∞ = 0.3, St = 10", d.get("lubrication") or {}),
                          ("Fast preset against the paper preset at the grid's corners "
-                          "(`fast:timestep=0.5`: the step the grid ran with; `fast`: the "
-                          "preset's step rule, 0.25 a/U0 at St < 1)", corners)):
+                          "(`fast`: the preset's step rule, 0.25 a/U0 at St < 1, 0.5 at "
+                          "St ≥ 10; `fast:timestep=0.5`: 0.5 a/U0 at every St, the step of "
+                          "the grid's first run at St < 10)", corners)):
         if not block:
             L.append(f"{title}: not run.\n")
             continue
