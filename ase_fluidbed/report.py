@@ -415,7 +415,7 @@ def _points(t):
 
     L = ["## Points\n",
          "| u∞ | St | seed | status | phase | Ē ± err | H̄ ± err | V_H ± err | D_p ± err | "
-         "D_p/D_msd (σ) | μ_e ± err | C4/C2² ± err | ΔT (start) | steps | s |",
+         "D_p/D_msd (σ) | μ_e ± err | C4/C2² ± err | ΔT (start) | steps | s (last call) |",
          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for i in range(n):
         if g("status", i) != "ok":
