@@ -225,6 +225,11 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
                 run += f" (no error: {e['reason']})"
         L.append(f"| {label} | {_paper_cell(k)} | {run} | {_cond_cell(e)} |")
     L.append("")
+    read = next((c for c in verdicts if c["claim"].endswith("read on the grid")), None)
+    if read is not None and read.get("ours") is not None:
+        L.append("St of the transition above is the onset of the V_H rise (hinge); read on "
+                 f"the grid as the paper reads Fig. 6 it is {read['ours']:g}: "
+                 f"{read['reason']} (table 'The transition St by its definition').\n")
     ch = (fits["C_H"].get("vs_flow") or {})
     if ch.get("slope"):
         L.append(f"C_H(u∞) linear fit over u∞ = {', '.join(f'{u:g}' for u in ch['flows'])}: "
