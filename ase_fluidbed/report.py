@@ -350,7 +350,11 @@ def _methods(t):
         f"{', '.join(map(str, _unique(t, 'window_method'))) or '—'}.",
         "- **Errors of averages**: Flyvbjerg–Petersen blocking with the Lee et al. "
         "(2011) block-size rule (Ē, H̄, V_H); delete-one-block jackknife over 20 time "
-        "blocks (C4/C2²); Ē's paper-style error bar is E_std in `summary.csv`.",
+        "blocks (C4/C2²); Ē's paper-style error bar is E_std in `summary.csv`. A point "
+        "of n seeds takes the mean and the larger of the propagated error and the seed "
+        "scatter/√n (`analysis.summary.aggregate_points`): with n = 3 that scatter has "
+        "2 degrees of freedom and is itself uncertain by ~50 %; a one-seed point carries "
+        "the in-run error alone, which misses a seed-to-seed spread beyond it.",
         "- **D_p** (`analysis.transport`): the paper's zero-frequency estimator "
         "|Ũ_c(0)|² = (∫U_c dt)²/T averaged Bartlett-style over 8 consecutive segments of "
         "ΔT (T_s = ΔT/8, a few hundred a/U0: longer than the overshoot of the x "
