@@ -156,7 +156,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
                                   collision_health_section, epsilon_window_scan,
                                   epsilon_window_section, mixed_settings_lines, numerics_section,
                                   phase_section,
-                                  note_epsilon_window, phases_record,
+                                  note_epsilon_window, phases_record, seed_scatter_section,
                                   transition_definitions_section)
 
     rd = Path(results_dir)
@@ -255,6 +255,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     L += _msd_check(t)
     from .report_sections import diffusion_convergence_section
 
+    L += seed_scatter_section(t)
     L += diffusion_convergence_section(rd / "points", t)
     L += epsilon_window_section(eps_scan, (PAPER["epsilon"]["value"], PAPER["epsilon"]["error"]))
     if tall_cell is not None:

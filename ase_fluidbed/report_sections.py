@@ -447,6 +447,30 @@ def _fmt_value(v):
         return str(v)
 
 
+def seed_scatter_section(table):
+    """Markdown: the seed scatter against the in-run errors
+    (:func:`~ase_fluidbed.analysis.summary.seed_scatter_check`)."""
+    from .analysis.summary import seed_scatter_check
+
+    res = seed_scatter_check(table)
+    if not res:
+        return []
+    names = {"E_mean": "Ē", "H_mean": "H̄", "V_H": "V_H", "D_x": "D_x", "c4c2": "C4/C2²"}
+    L = ["## Seed scatter against the in-run errors\n",
+         "On the fluidized points with three seeds: r = (standard deviation of the seeds) / "
+         "(rms of their in-run errors). With right in-run errors the median of r is "
+         f"{next(iter(res.values()))['expected_median']:.2f} (χ² with 2 dof); the ratio of "
+         "the two is the factor by which the in-run errors fall short (bootstrap error over "
+         "the points). A one-seed point's error is an in-run error: read it with this "
+         "factor.\n",
+         "| observable | points | median r | factor |", "|---|---|---|---|"]
+    for c, r in res.items():
+        L.append(f"| {names.get(c, c)} | {r['points']} | {r['median_ratio']:.2f} | "
+                 f"{r['factor']:.2f} ± {r['factor_err']:.2f} |")
+    L.append("")
+    return L
+
+
 def collision_health_section(table):
     """Markdown: runs whose collision step hit its event cap or needed its overlap projection.
 

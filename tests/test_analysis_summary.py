@@ -126,3 +126,27 @@ def test_summary_components_voids_and_series(tmp_path):
         # void frames every void_interval = 1 a/U0 over the window, sampled at 0.5
         assert len(z["void_frame_times"]) == pytest.approx(s["time_window"] + 1, abs=1)
         assert z["void_phi_hist"].sum() > 0
+
+
+def test_seed_scatter_check_recovers_the_error_shortfall():
+    from ase_fluidbed.analysis.summary import seed_scatter_check
+
+    rng = np.random.default_rng(0)
+    pts, seeds = 400, 3
+    flow = np.repeat(np.linspace(0.1, 0.8, pts), seeds)
+    sigma = 0.01 * (1 + np.repeat(rng.random(pts), seeds))
+    tab = {"flow": flow, "stokes": np.full(pts * seeds, 10.0),
+           "status": np.array(["ok"] * (pts * seeds), dtype=object),
+           "phase": np.array(["bubbling"] * (pts * seeds), dtype=object),
+           # seeds scatter 2x more than their in-run errors say; H-bar's errors are right
+           "E_mean": 0.2 + 2.0 * sigma * rng.standard_normal(pts * seeds), "E_err": sigma,
+           "H_mean": 25 + sigma * rng.standard_normal(pts * seeds), "H_err": sigma}
+    res = seed_scatter_check(tab, columns=("E_mean", "H_mean"))
+    assert res["E_mean"]["points"] == pts
+    assert res["E_mean"]["expected_median"] == pytest.approx(np.sqrt(np.log(4) / 2), rel=1e-9)
+    assert abs(res["E_mean"]["factor"] - 2.0) < 3 * res["E_mean"]["factor_err"]
+    assert abs(res["H_mean"]["factor"] - 1.0) < 3 * res["H_mean"]["factor_err"]
+    assert res["E_mean"]["factor_err"] < 0.15
+    # fixed beds (round-off values) stay out
+    tab["phase"][:] = "fixed"
+    assert seed_scatter_check(tab, columns=("E_mean",)) == {}

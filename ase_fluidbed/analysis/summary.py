@@ -434,3 +434,67 @@ def aggregate_points(table):
             continue
         res[c] = np.array(v, dtype=object if t.get(c, np.zeros(0)).dtype == object else float)
     return res
+
+
+def seed_scatter_check(table, columns=("E_mean", "H_mean", "V_H", "D_x", "c4c2"),
+                       min_seeds=3, n_boot=2000, seed=0):
+    """Do the in-run errors account for the seed-to-seed scatter?
+
+    For each point with at least ``min_seeds`` ok runs (fixed beds left out: their
+    values are round-off), ``r = s / sigma_run``: the seeds' sample standard deviation
+    over the root-mean-square of their in-run errors.  If the in-run errors are right,
+    ``(n - 1) r^2`` follows chi^2 with ``n - 1`` degrees of freedom, so the median of
+    ``r`` is ``sqrt(median(chi^2_{n-1}) / (n - 1))`` (0.83 for n = 3); the ratio of the
+    observed to this median estimates the factor by which the in-run errors are too small.
+
+    Parameters
+    ----------
+    table : dict of str -> array_like
+        Per-run columns (:func:`read_table`).
+    columns : sequence of str
+        Value columns with an error column in :data:`VALUE_ERRORS`.
+    min_seeds : int
+    n_boot, seed : int
+        Bootstrap draws over the points for ``factor_err``, and their generator's seed.
+
+    Returns
+    -------
+    dict of str -> dict
+        Per column: ``points``, ``median_ratio``, ``expected_median``, ``factor``,
+        ``factor_err``.
+    """
+    from scipy import stats
+
+    rng = np.random.default_rng(seed)
+    t = {k: np.asarray(v) for k, v in table.items()}
+    n = len(t.get("flow", []))
+    ok = (np.asarray(t["status"], dtype=object) == "ok") if "status" in t else np.ones(n, bool)
+    if "phase" in t:
+        ok &= np.asarray(t["phase"], dtype=object) != "fixed"
+    groups = {}
+    for i in np.nonzero(ok)[0]:
+        key = (float(f"{float(t['flow'][i]):.10g}"), float(f"{float(t['stokes'][i]):.10g}"))
+        groups.setdefault(key, []).append(i)
+    out = {}
+    for c in columns:
+        if c not in t or VALUE_ERRORS.get(c) not in t:
+            continue
+        v_all, e_all = t[c].astype(float), t[VALUE_ERRORS[c]].astype(float)
+        ratios, dof = [], []
+        for idx in groups.values():
+            v, e = v_all[idx], e_all[idx]
+            m = np.isfinite(v) & np.isfinite(e) & (e > 0)
+            if m.sum() >= min_seeds:
+                ratios.append(np.std(v[m], ddof=1) / np.sqrt(np.mean(e[m] ** 2)))
+                dof.append(int(m.sum()) - 1)
+        if not ratios:
+            continue
+        k = int(np.median(dof))
+        expected = float(np.sqrt(stats.chi2.median(k) / k))
+        r = np.asarray(ratios)
+        med = float(np.median(r))
+        # the median's error: a bootstrap over the points
+        boot = np.median(rng.choice(r, size=(n_boot, len(r))), axis=1)
+        out[c] = {"points": len(r), "median_ratio": med, "expected_median": expected,
+                  "factor": med / expected, "factor_err": float(np.std(boot)) / expected}
+    return out
