@@ -214,7 +214,8 @@ def claims(fits, results, agg, *, flow_ref=0.3):
                                           else ", beyond the paper's Fig. 7")
         r = _line_reading(line, tr.get("value"))
         if r is not None and r.reason is None:
-            c["reason"] += f"; the grid reading puts the transition in ({r.previous:g}, {r.first:g}]"
+            c["reason"] += ("; the grid reading puts the transition in "
+                            f"({r.previous:g}, {r.first:g}]")
         out.append(c)
     out.append(transition_near(st_t))
     out.append(transition_read_near(_line_reading(_line(agg, flow_ref), st_t.get("value"))))
