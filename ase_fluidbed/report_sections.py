@@ -227,7 +227,12 @@ def claims(fits, results, agg, *, flow_ref=0.3):
                                              line["phase"],
                                              c_h=(fits.get("C_H") or {}).get("value")))
     out.append(compare_value("C_H", fits.get("C_H") or {}))
-    out.append(compare_value("D_H", fits.get("D_H") or {}))
+    d_h = compare_value("D_H", fits.get("D_H") or {})
+    # H has an origin the paper does not state; ours is where the distributor sits
+    d_h["reason"] += ("; H is the mean z of the mobile centres, with the distributor's "
+                      "centres at z = 1 a (`scenes.distributor_positions`); the paper states "
+                      "no origin, and a shift of it moves D_H one for one, not C_H")
+    out.append(d_h)
     out.append(height_fit_jointly(fits.get("C_H") or {}))
     out.append(ch_proportional_to_flow((fits.get("C_H") or {}).get("vs_flow")))
     return out
