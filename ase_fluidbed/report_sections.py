@@ -15,7 +15,7 @@ import numpy as np
 
 from .analysis.classify import ETA_MIN, MIN_VALUES, classify_grid
 from .analysis.paper import PAPER
-from .analysis.phases import PHASES
+from .analysis.phases import FIXED, PHASES
 from .analysis.summary import aggregate_points
 from .analysis.verdicts import (ch_proportional_to_flow, compare_value,
                                 energy_linear_above_uc, energy_peak_near_transition,
@@ -162,16 +162,17 @@ def transition_definitions_section(agg, grid):
         if not h.supported:
             continue
         line = _line(agg, u)
-        on = np.asarray(line["phase"], dtype=object) != "fixed"
+        on = np.asarray(line["phase"], dtype=object) != FIXED
         st, vh, ve = (np.asarray(line[k], float)[on] for k in ("stokes", "V_H", "V_H_err"))
+        ph = np.asarray(line["phase"], dtype=object)[on]
         cells = [f"{h.st_transition:.3g} ×÷ {math.exp(h.sigma_ln):.2f}"]
         for method in ("steepest", "geometric-mean"):
-            e = transition_stokes(st, vh, ve, method=method).entry("st_transition")
+            e = transition_stokes(st, vh, ve, ph, method=method).entry("st_transition")
             v, err = e.get("value"), e.get("error")
             # the error is St* sigma_ln of a log-scale quantity: shown as a factor
             cells.append(f"{v:.3g} ×÷ {math.exp(err / v):.2f}" if v is not None and err
                          else _num(v) if v is not None else f"— ({e.get('reason')})")
-        r = _line_reading(line, h.st_transition)
+        r = _line_reading(line)
         cells.append(f"({r.previous:g}, {r.first:g}] ({r.z_first:.1f}σ)"
                      if r is not None and r.reason is None
                      else f"— ({getattr(r, 'reason', 'no points')})")
@@ -212,13 +213,13 @@ def claims(fits, results, agg, *, flow_ref=0.3):
         # the paper shows Ē(St) at u = 0.3 only (Fig. 7); the other lines extend it
         c["claim"] += f" (u∞ = {u:g})" + ("" if math.isclose(u, flow_ref)
                                           else ", beyond the paper's Fig. 7")
-        r = _line_reading(line, tr.get("value"))
+        r = _line_reading(line)
         if r is not None and r.reason is None:
             c["reason"] += ("; the grid reading puts the transition in "
                             f"({r.previous:g}, {r.first:g}]")
         out.append(c)
     out.append(transition_near(st_t))
-    out.append(transition_read_near(_line_reading(_line(agg, flow_ref), st_t.get("value"))))
+    out.append(transition_read_near(_line_reading(_line(agg, flow_ref))))
     out.append(compare_value("epsilon", fits.get("epsilon") or {}))
     out.append(compare_value("epsilon_prime", fits.get("epsilon_prime") or {}))
     line = _line(agg, flow_ref)
@@ -256,15 +257,19 @@ def note_epsilon_window(rows, scan):
     return rows
 
 
-def _line_reading(line, st_break):
-    from .analysis.transition import first_above_plateau
+def _line_reading(line):
+    """The grid reading of one line's transition, above the line's own hinge St* (not
+    the fits' choice of method or line); None without a resolved break."""
+    from .analysis.transition import first_above_plateau, hinge_fit
 
-    if not len(line.get("stokes", [])) or st_break is None:
+    if not len(line.get("stokes", [])):
         return None
-    on = np.asarray(line["phase"], dtype=object) != "fixed"
-    return first_above_plateau(np.asarray(line["stokes"], float)[on],
-                               np.asarray(line["V_H"], float)[on],
-                               np.asarray(line["V_H_err"], float)[on], st_break)
+    on = np.asarray(line["phase"], dtype=object) != FIXED
+    st, vh, ve = (np.asarray(line[k], float)[on] for k in ("stokes", "V_H", "V_H_err"))
+    h = hinge_fit(st, vh, ve)
+    if not h.supported:
+        return None
+    return first_above_plateau(st, vh, ve, h.st_transition)
 
 
 def _line_transition(line):
@@ -309,10 +314,19 @@ def lubrication_claims_lines(block, fits):
     fits : dict
         ``fits.json`` (``D_H``, ``C_H``, ``A_E`` entries with ``value``).
     """
+    def meaningful(r):
+        # beds at rest carry no relative; one to a base unresolved from 0 means nothing
+        b = r.get("base") or {}
+        rel = r.get("relative")
+        return (not r.get("rest") and rel is not None and math.isfinite(rel)
+                and b.get("value") is not None and b.get("error") is not None
+                and abs(b["value"]) > 2 * b["error"])
+
     by = {}
     for name, res in (block or {}).items():
         for r in res.get("rows", []):
-            by.setdefault(r["key"], []).append((name, r))
+            if meaningful(r):
+                by.setdefault(r["key"], []).append((name, r))
     if not by:
         return []
 
@@ -463,12 +477,13 @@ def seed_scatter_section(table):
         return []
     names = {"E_mean": "Ē", "H_mean": "H̄", "V_H": "V_H", "D_x": "D_x", "c4c2": "C4/C2²"}
     L = ["## Seed scatter against the in-run errors\n",
-         "On the fluidized points with three seeds: r = (standard deviation of the seeds) / "
-         "(rms of their in-run errors). With right in-run errors the median of r is "
-         f"{next(iter(res.values()))['expected_median']:.2f} (χ² with 2 dof); the ratio of "
-         "the two is the factor by which the in-run errors fall short (bootstrap error over "
-         "the points). A one-seed point's error is an in-run error: read it with this "
-         "factor.\n",
+         "On the fluidized points with several seeds: r = (standard deviation of the seeds) "
+         "/ (rms of their in-run errors). With right in-run errors (n − 1) r² is χ² with "
+         "n − 1 dof, whose median over these points gives the expected median of r "
+         f"({next(iter(res.values()))['expected_median']:.2f} here); the observed over the "
+         "expected median is the factor by which the in-run errors fall short (bootstrap "
+         "error over the points). A one-seed point's error is an in-run error: read it "
+         "with this factor.\n",
          "| observable | points | median r | factor |", "|---|---|---|---|"]
     for c, r in res.items():
         L.append(f"| {names.get(c, c)} | {r['points']} | {r['median_ratio']:.2f} | "

@@ -188,6 +188,11 @@ def test_first_above_plateau_reads_the_grid_as_the_paper_reads_fig6():
     noisy[:4] = [0.12, 0.33, 0.15, 0.30]
     assert first_above_plateau(st, noisy, 0.02 * noisy, st_break=2.5).first == 10.0
     assert first_above_plateau(st, vh, 0.1 * vh, st_break=0.3).reason is not None
+    # a break on a grid point puts that point on the plateau, as eq. (H) does, also when
+    # the hinge hands it back as exp(ln 5) = 4.999999999999999
+    at = first_above_plateau(st, vh, 0.1 * vh, st_break=float(np.exp(np.log(5.0))))
+    assert at.previous == 5.0 and at.plateau == pytest.approx(
+        np.exp(np.mean(np.log(vh[:5]))), rel=1e-12)
     flat = first_above_plateau(st, np.full(9, 0.2), np.full(9, 0.02), st_break=1.7)
     assert np.isnan(flat.first) and "no point" in flat.reason
 
@@ -200,17 +205,31 @@ def test_break_p_value_is_a_bootstrap_under_the_line():
     grid = np.linspace(x[1], x[-2], 40)
 
     def p_of(y, seed):
-        chi = min(T._wls(np.column_stack([np.ones(9), np.clip(x - xb, 0, None)]), y, w)[2]
-                  for xb in grid)
+        chi = T._hinge_chi2(x, w, grid, (y * np.sqrt(w))[None, :])[0].min()
         line = T._wls(np.column_stack([np.ones(9), x]), y, w)[2]
         F = max(line - chi, 0.0) / (chi / 6)
-        return T._p_break_bootstrap(x, y, w, grid, F, n_boot=200, seed=seed)
+        return T._p_break_bootstrap(x, y, w, grid, F, n_boot=200,
+                                    rng=np.random.default_rng(seed))
 
     rng = np.random.default_rng(3)
+    # the vectorized scan is the weighted least squares of every trial break
+    y = 0.1 * rng.standard_normal(9)
+    direct = [T._wls(np.column_stack([np.ones(9), np.clip(x - xb, 0, None)]), y, w)[2]
+              for xb in grid]
+    assert np.allclose(T._hinge_chi2(x, w, grid, (y * np.sqrt(w))[None, :])[0], direct,
+                       rtol=1e-9, atol=1e-9)
     # a clear break: no draw of the line reaches its F
     hinge = np.log(0.2) + 1.2 * np.clip(x - np.log(3.0), 0, None)
     assert p_of(hinge + 0.1 * rng.standard_normal(9), 0) == pytest.approx(1 / 201)
-    # a flat line (the null the hinge nests): p is roughly uniform, 1 in 5 below 0.2
+    # a flat line (the null the hinge nests): p spreads over (0, 1)
     ps = np.array([p_of(0.1 * rng.standard_normal(9), s) for s in range(80)])
-    assert 0.05 < np.mean(ps < 0.2) < 0.4, np.mean(ps < 0.2)
-    assert 0.3 < np.median(ps) < 0.75
+    assert 0.05 < np.mean(ps < 0.2) < 0.4 and 0.3 < np.median(ps) < 0.75
+
+
+def test_hinge_fit_decides_the_break_by_the_bootstrap_not_by_f():
+    # a mild break whose F(1, 6) p is 0.012 and whose bootstrap p is 0.0065 (fixed
+    # generator): F, conservative here, would call the line unbroken
+    st = np.array([0.1, 0.5, 1, 2, 5, 10, 20, 50, 100])
+    vh = np.array([0.1662, 0.2092, 0.2052, 0.2, 0.1894, 0.3401, 0.3946, 0.4808, 0.6229])
+    h = hinge_fit(st, vh, 0.1 * vh, n_grid=100)
+    assert h.p_break_f > 0.01 > h.p_break and h.supported

@@ -48,6 +48,12 @@ def test_energy_linearity_from_the_fit():
     r = V.energy_linear_above_uc(fit_energy_flow(u, kink, 0.002 * np.ones(5),
                                                  method="fluidized", condition={"stokes": 10}))
     assert f"largest residuals u = {u[2]:g}: -" in r["reason"]
+    # a point without an error gets the fit's replacement sigma, and is still named
+    err = 0.002 * np.ones(5)
+    err[2] = 0.0
+    r = V.energy_linear_above_uc(fit_energy_flow(u, kink, err, method="fluidized",
+                                                 condition={"stokes": 10}))
+    assert f"largest residuals u = {u[2]:g}: -" in r["reason"] and "inf" not in r["reason"]
 
 
 def test_energy_peak_against_transition():
@@ -113,3 +119,5 @@ def test_height_fit_jointly_uses_the_covariance():
     assert V.height_fit_jointly(along)["verdict"] == "reproduced"
     assert V.height_fit_jointly(across)["verdict"] == "differs"
     assert V.height_fit_jointly({"params": {}})["verdict"] == "not resolved"
+    flat = dict(along, cov=[[0.0, 0.0], [0.0, sd ** 2]])
+    assert V.height_fit_jointly(flat)["verdict"] == "not resolved"

@@ -262,16 +262,21 @@ def test_phase_diagram_draws_each_grid_phase_with_its_own_symbol():
 def test_lubrication_claims_compare_the_height_shift_with_the_dh_difference():
     from ase_fluidbed.report_sections import lubrication_claims_lines
 
-    def row(key, obs, value, base):
-        return dict(key=key, observable=obs, value=dict(value=value, error=0.1),
-                    base=dict(value=base, error=0.1), relative=(value - base) / base,
-                    z=(value - base) / 0.1414)
+    def row(key, obs, value, base, err=0.01, rest=False):
+        return dict(key=key, observable=obs, value=dict(value=value, error=err),
+                    base=dict(value=base, error=err), rest=rest,
+                    relative=None if rest else (value - base) / base,
+                    z=(value - base) / (1.414 * err))
 
-    block = {"lub5": {"rows": [row("E_mean", "Ē", 0.15, 0.2), row("H_mean", "H̄", 25.8, 25.5)]},
+    block = {"lub5": {"rows": [row("E_mean", "Ē", 0.15, 0.2), row("H_mean", "H̄", 25.8, 25.5),
+                               # a bed at rest and a base unresolved from 0: left out
+                               row("D_x", "D_x", 1e-9, 1e-12, rest=True),
+                               row("c4c2", "C4/C2²", 9.0, 0.1, err=0.1)]},
              "lub6": {"rows": [row("E_mean", "Ē", 0.14, 0.2), row("H_mean", "H̄", 26.0, 25.5)]}}
     text = "\n".join(lubrication_claims_lines(block, {"D_H": {"value": 20.1}}))
     # the largest change of each observable is quoted, against D_H - 16.51 = +3.59 a
     assert "-30 % (lub6" in text and "+0.50 a (lub6" in text and "+3.59 a" in text
+    assert "D_x" not in text and "C4/C2²" not in text
     assert lubrication_claims_lines({}, {}) == []
 
 

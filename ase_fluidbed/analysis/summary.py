@@ -444,8 +444,9 @@ def seed_scatter_check(table, columns=("E_mean", "H_mean", "V_H", "D_x", "c4c2")
     values are round-off), ``r = s / sigma_run``: the seeds' sample standard deviation
     over the root-mean-square of their in-run errors.  If the in-run errors are right,
     ``(n - 1) r^2`` follows chi^2 with ``n - 1`` degrees of freedom, so the median of
-    ``r`` is ``sqrt(median(chi^2_{n-1}) / (n - 1))`` (0.83 for n = 3); the ratio of the
-    observed to this median estimates the factor by which the in-run errors are too small.
+    ``r`` is ``sqrt(median(chi^2_{n-1}) / (n - 1))`` (0.83 for n = 3; over points with
+    different n, the median of the mixture); the ratio of the observed to this median
+    estimates the factor by which the in-run errors are too small.
 
     Parameters
     ----------
@@ -454,6 +455,7 @@ def seed_scatter_check(table, columns=("E_mean", "H_mean", "V_H", "D_x", "c4c2")
     columns : sequence of str
         Value columns with an error column in :data:`VALUE_ERRORS`.
     min_seeds : int
+        Runs a point needs to enter (>= 2).
     n_boot, seed : int
         Bootstrap draws over the points for ``factor_err``, and their generator's seed.
 
@@ -463,10 +465,14 @@ def seed_scatter_check(table, columns=("E_mean", "H_mean", "V_H", "D_x", "c4c2")
         Per column: ``points``, ``median_ratio``, ``expected_median``, ``factor``,
         ``factor_err``.
     """
-    from scipy import stats
+    from scipy import optimize, stats
 
+    if int(min_seeds) < 2:
+        raise ValueError(f"min_seeds must be >= 2 (a scatter needs two runs), got {min_seeds}")
     rng = np.random.default_rng(seed)
     t = {k: np.asarray(v) for k, v in table.items()}
+    if "flow" not in t or "stokes" not in t:
+        return {}
     n = len(t.get("flow", []))
     ok = (np.asarray(t["status"], dtype=object) == "ok") if "status" in t else np.ones(n, bool)
     if "phase" in t:
@@ -489,8 +495,11 @@ def seed_scatter_check(table, columns=("E_mean", "H_mean", "V_H", "D_x", "c4c2")
                 dof.append(int(m.sum()) - 1)
         if not ratios:
             continue
-        k = int(np.median(dof))
-        expected = float(np.sqrt(stats.chi2.median(k) / k))
+        # the median of r over points with different seed counts: of the mixture of
+        # sqrt(chi^2_k / k) laws, P(r <= m) = mean_i F_{k_i}(k_i m^2) = 1/2
+        k = np.asarray(dof, float)
+        expected = float(optimize.brentq(
+            lambda m: float(np.mean(stats.chi2.cdf(k * m * m, k))) - 0.5, 1e-6, 10.0))
         r = np.asarray(ratios)
         med = float(np.median(r))
         # the median's error: a bootstrap over the points

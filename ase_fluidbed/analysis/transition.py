@@ -59,8 +59,9 @@ DEFAULT_REL_ERR = 0.3
 #: significant digits.
 MIN_REL_ERR = 1e-3
 
-#: Draws of the parametric bootstrap behind ``HingeFit.p_break`` (p resolved to ~5e-4,
-#: twenty times finer than :data:`P_BREAK`).
+#: Draws of the parametric bootstrap behind ``HingeFit.p_break``: at p ~ P_BREAK its
+#: Monte-Carlo error is sqrt(p (1 - p) / 2000) ~ 0.0022; the generator's fixed seed makes
+#: the same data give the same p, so a borderline line is decided the same way each run.
 BOOTSTRAP_DRAWS = 2000
 
 #: Combined errors by which a point must exceed the plateau to be read as on the rise:
@@ -91,8 +92,9 @@ class HingeFit(NamedTuple):
     n_points: int
     reason: str | None
     p_break_f: float = float("nan")
-    """The same statistic's p-value from F(1, dof), which ignores that the break was
-    searched for (too small: the Davies problem); kept for comparison."""
+    """The same statistic's p-value from F(1, dof), which assumes a break fixed in advance
+    and nested models; on this grid it is conservative (see :func:`_p_break_bootstrap`);
+    kept for comparison."""
 
 
 def _wls(X, y, w):
@@ -105,42 +107,102 @@ def _wls(X, y, w):
     return coef, cov, float(r @ r)
 
 
-def _residual_projectors(x, w, grid):
-    """``(K, n, n)`` projectors onto the weighted residuals of the hinge at each trial
-    break of ``grid``, and ``(n, n)`` for the straight line."""
-    n = len(x)
+def _hinge_chi2(x, w, grid, Y):
+    """Weighted residual sums of the hinge at every trial break, for many data vectors.
+
+    With ``A_k`` the weighted two-column design of break ``grid[k]`` and ``y`` weighted,
+    ``chi2_k(y) = |y|^2 - b^T (A_k^T A_k)^-1 b`` with ``b = A_k^T y``: a cost of
+    ``K B n`` instead of ``K B n^2`` for projectors.
+
+    Parameters
+    ----------
+    x, w : ndarray, shape (n,)
+        ``ln St`` and the weights ``1 / sigma_ln^2``.
+    grid : ndarray, shape (K,)
+        Trial ``ln St*``.
+    Y : ndarray, shape (B, n)
+        Data vectors ``ln V_H``, already multiplied by ``sqrt(w)``.
+
+    Returns
+    -------
+    ndarray, shape (B, K)
+    """
     sw = np.sqrt(w)
-    eye = np.eye(n)
+    A = np.stack([np.broadcast_to(sw, (len(grid), len(x))),
+                  np.clip(x[None, :] - grid[:, None], 0.0, None) * sw], axis=2)   # (K, n, 2)
+    G = np.einsum("kni,knj->kij", A, A)
+    det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] ** 2
+    Ginv = np.stack([np.stack([G[:, 1, 1], -G[:, 0, 1]], -1),
+                     np.stack([-G[:, 0, 1], G[:, 0, 0]], -1)], 1) / det[:, None, None]
+    b = np.einsum("kni,bn->bki", A, Y)
+    return np.einsum("bn,bn->b", Y, Y)[:, None] - np.einsum("bki,kij,bkj->bk", b, Ginv, b)
 
-    def proj(X):
-        A = X * sw[:, None]
-        return eye - A @ np.linalg.pinv(A)
 
-    hinge = np.stack([proj(np.column_stack([np.ones(n), np.clip(x - xb, 0.0, None)]))
-                      for xb in grid])
-    return hinge, proj(np.column_stack([np.ones(n), x]))
-
-
-def _p_break_bootstrap(x, y, w, grid, F_obs, *, n_boot=BOOTSTRAP_DRAWS, seed=0):
+def _p_break_bootstrap(x, y, w, grid, F_obs, *, n_boot=None, rng=None):
     """p-value of ``F_obs`` under the straight line, with the break searched again on
-    ``grid`` in every draw: lines ``ln V_H`` drawn from the weighted straight-line fit
-    with Gaussian errors ``sqrt(s^2 / w)`` (``s^2`` its Birge factor, at least 1).  The
-    F(1, dof) law would hold for a break fixed in advance; searching for it makes large F
-    more likely under the null (Davies 1987, Biometrika 74, 33)."""
+    ``grid`` in every draw.
+
+    Lines ``ln V_H`` are drawn from the weighted straight-line fit with Gaussian errors
+    ``sqrt(s^2 / w)`` (``s^2`` its Birge factor, at least 1).  Neither F(1, dof) nor any
+    closed form applies: the break is searched for, and the two models are not nested
+    (the hinge is flat below ``x[1]``, the line is not), so under a sloped line F is often
+    clipped to 0 and F(1, dof) is *conservative* -- on the paper's St grid with
+    ``sigma_ln = 0.1`` it rejects a flat line at nominal 1 % in 0.4 % of draws.  The
+    bootstrap gives the test its stated size.
+
+    Parameters
+    ----------
+    x, y, w : ndarray, shape (n,)
+        ``ln St``, ``ln V_H`` and the weights ``1 / sigma_ln^2``.
+    grid : ndarray, shape (K,)
+        The trial breaks of :func:`hinge_fit`.
+    F_obs : float
+        The statistic of the data.
+    n_boot : int, optional
+        Draws (default :data:`BOOTSTRAP_DRAWS`).
+    rng : numpy.random.Generator, optional
+        Default ``default_rng(0)``: the same data give the same p.
+
+    Returns
+    -------
+    float
+        ``(1 + #{F* >= F_obs}) / (n_boot + 1)``.
+    """
     n = len(x)
     dof = n - 3
-    P_h, P_l = _residual_projectors(x, w, grid)
+    n_boot = BOOTSTRAP_DRAWS if n_boot is None else int(n_boot)
+    rng = np.random.default_rng(0) if rng is None else rng
     sw = np.sqrt(w)
     A = np.column_stack([np.ones(n), x]) * sw[:, None]
     coef = np.linalg.lstsq(A, y * sw, rcond=None)[0]
     r = y * sw - A @ coef
     s2 = max(1.0, float(r @ r) / (n - 2))
-    rng = np.random.default_rng(seed)
     Y = (A @ coef)[None, :] + math.sqrt(s2) * rng.standard_normal((n_boot, n))
-    chi_l = np.einsum("bi,ij,bj->b", Y, P_l, Y)
-    chi_h = np.einsum("bi,kij,bj->bk", Y, P_h, Y).min(axis=1)
+    fit_l = np.linalg.lstsq(A, Y.T, rcond=None)[0]
+    chi_l = np.sum((Y.T - A @ fit_l) ** 2, axis=0)
+    chi_h = _hinge_chi2(x, w, grid, Y).min(axis=1)
     F = np.maximum(chi_l - chi_h, 0.0) / np.maximum(chi_h / dof, 1e-300)
     return float((1 + np.count_nonzero(F >= F_obs)) / (n_boot + 1))
+
+
+def _break_sigma(x, grid, chi, chi2, s2, xb):
+    """Error of ``ln St*``: the profile half-width at ``chi2 + s^2`` with the resolution
+    ``Delta ln St / sqrt(12)`` of the bracketing pair, in quadrature."""
+    inside = grid[chi <= chi2 + s2]
+    sigma_fit = max(0.5 * float(inside.max() - inside.min()), float(grid[1] - grid[0]))
+    j = int(np.clip(np.searchsorted(x, xb), 1, len(x) - 1))
+    return math.hypot(sigma_fit, float(x[j] - x[j - 1]) / math.sqrt(12.0))
+
+
+def _break_p_values(x, y, w, grid, chi2, dof):
+    """``(p_bootstrap, p_F)`` of the hinge's improvement over one power law."""
+    from scipy.stats import f as f_dist
+
+    chi2_line = _wls(np.column_stack([np.ones(len(x)), x]), y, w)[2]
+    if chi2_line <= 1e-12 * len(x):        # one power law fits exactly: nothing to break
+        return 1.0, 1.0
+    F = max(chi2_line - chi2, 0.0) / max(chi2 / dof, 1e-300)
+    return _p_break_bootstrap(x, y, w, grid, F), float(f_dist.sf(F, 1, dof))
 
 
 def _nan(n, reason):
@@ -166,8 +228,6 @@ def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
     -------
     HingeFit
     """
-    from scipy.stats import f as f_dist
-
     st = np.asarray(stokes, float).ravel()
     vh = np.asarray(V_H, float).ravel()
     ve = (np.full_like(vh, np.nan) if V_H_err is None
@@ -178,35 +238,19 @@ def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
         return _nan(n, f"{n} point(s) with V_H > 0; the hinge needs >= {MIN_LINE_POINTS}")
     o = np.argsort(st[ok])
     x, y = np.log(st[ok][o]), np.log(vh[ok][o])
-    rel = (ve[ok][o] / vh[ok][o])
-    rel = np.where(np.isfinite(rel) & (rel > 0), np.maximum(rel, MIN_REL_ERR), DEFAULT_REL_ERR)
-    w = 1.0 / rel ** 2
+    w = 1.0 / _rel_errors(ve[ok][o], vh[ok][o]) ** 2
     if np.ptp(x) <= 0:
         return _nan(n, "all points at one St")
     # the break must leave two points on each side (a plateau and a rise of >= 2 points)
     grid = np.linspace(x[1], x[-2], int(n_grid))
-    chi = np.empty(len(grid))
-    for k, xb in enumerate(grid):
-        X = np.column_stack([np.ones(n), np.clip(x - xb, 0.0, None)])
-        chi[k] = _wls(X, y, w)[2]
-    k = int(np.argmin(chi))
-    xb = float(grid[k])
-    X = np.column_stack([np.ones(n), np.clip(x - xb, 0.0, None)])
-    coef, cov, chi2 = _wls(X, y, w)
+    chi = _hinge_chi2(x, w, grid, (y * np.sqrt(w))[None, :])[0]
+    xb = float(grid[int(np.argmin(chi))])
+    coef, cov, chi2 = _wls(np.column_stack([np.ones(n), np.clip(x - xb, 0.0, None)]), y, w)
     dof = n - 3
     s2 = max(1.0, chi2 / dof)
-    inside = grid[chi <= chi2 + s2]
-    sigma_fit = max(0.5 * float(inside.max() - inside.min()), float(grid[1] - grid[0]))
-    j = int(np.clip(np.searchsorted(x, xb), 1, n - 1))
-    sigma_ln = math.hypot(sigma_fit, float(x[j] - x[j - 1]) / math.sqrt(12.0))
+    sigma_ln = _break_sigma(x, grid, chi, chi2, s2, xb)
     b, b_err = float(coef[1]), float(math.sqrt(cov[1, 1] * s2))
-    chi2_line = _wls(np.column_stack([np.ones(n), x]), y, w)[2]
-    if chi2_line <= 1e-12 * n:        # one power law fits exactly: nothing to break
-        p = p_f = 1.0
-    else:
-        F = max(chi2_line - chi2, 0.0) / max(chi2 / dof, 1e-300)
-        p_f = float(f_dist.sf(F, 1, dof))
-        p = _p_break_bootstrap(x, y, w, grid, F)
+    p, p_f = _break_p_values(x, y, w, grid, chi2, dof)
     supported = bool(p < P_BREAK and b > 3.0 * b_err)
     reason = None
     if not supported:
@@ -216,6 +260,14 @@ def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
     first = float(st[ok][o][x > xb].min())
     return HingeFit(float(math.exp(xb)), sigma_ln, float(math.exp(coef[0])), b, b_err,
                     first, chi2, dof, p, supported, n, reason, p_f)
+
+
+def _rel_errors(err, value):
+    """Relative errors ``err / value``, floored at :data:`MIN_REL_ERR`; missing or
+    non-positive ones are :data:`DEFAULT_REL_ERR`."""
+    rel = np.asarray(err, float) / np.asarray(value, float)
+    return np.where(np.isfinite(rel) & (rel > 0), np.maximum(rel, MIN_REL_ERR),
+                    DEFAULT_REL_ERR)
 
 
 def hinge_curve(fit, stokes):
@@ -228,7 +280,8 @@ class RiseReading(NamedTuple):
     """Result of :func:`first_above_plateau` (NaN fields where ``reason`` says why)."""
 
     first: float
-    """The smallest simulated ``St`` whose ``V_H`` is above the plateau."""
+    """The smallest simulated ``St`` above the break whose ``ln V_H`` exceeds the plateau
+    by ``n_sigma`` combined errors."""
     previous: float
     """The simulated ``St`` just below ``first``: the transition lies in (previous, first]."""
     plateau: float
@@ -238,13 +291,15 @@ class RiseReading(NamedTuple):
     reason: str | None
 
 
-def first_above_plateau(stokes, V_H, V_H_err, st_break, *, n_sigma=RISE_SIGMA):
+def first_above_plateau(stokes, V_H, V_H_err=None, st_break=float("nan"), *,
+                        n_sigma=RISE_SIGMA):
     """Read the transition from a grid of ``St`` as the paper reads its Fig. 6.
 
     The plateau is the weighted mean ``c`` of ``ln V_H`` over the points with
-    ``St < st_break`` (weights ``1/sigma_ln^2``); its scatter beyond the errors sets a
-    Birge factor ``s^2 = max(1, chi2/dof)`` applied to the point errors.  A point with
-    ``St >= st_break`` is on the rise when ``(ln V_H - c) / sqrt(s^2 sigma_ln^2 +
+    ``St <= st_break`` (eq. (H) puts a point at the break on the plateau; the comparison
+    allows for ``exp(ln St)`` round-off), weights ``1/sigma_ln^2``; its scatter beyond the
+    errors sets a Birge factor ``s^2 = max(1, chi2/dof)`` applied to the point errors.  A
+    point above the break is on the rise when ``(ln V_H - c) / sqrt(s^2 sigma_ln^2 +
     sigma_c^2) > n_sigma``; the first such point is returned.
 
     Parameters
@@ -253,12 +308,15 @@ def first_above_plateau(stokes, V_H, V_H_err, st_break, *, n_sigma=RISE_SIGMA):
         One ``u_inf`` line's fluidized points: ``St``, ``V_H`` [a^2] and its error
         (missing errors get :data:`DEFAULT_REL_ERR`).
     st_break : float
-        Where the plateau ends, e.g. the hinge's ``St*`` (:func:`hinge_fit`).
+        Where the plateau ends: the hinge's ``St*`` (:func:`hinge_fit`).
     n_sigma : float
+        Combined errors a point must exceed the plateau by (:data:`RISE_SIGMA`).
 
     Returns
     -------
     RiseReading
+        The bracket ``(previous, first]`` of the transition, the plateau and the excess
+        of ``first``; NaN with a ``reason`` when there is no plateau or no such point.
     """
     nan = float("nan")
     st = np.asarray(stokes, float).ravel()
@@ -268,11 +326,10 @@ def first_above_plateau(stokes, V_H, V_H_err, st_break, *, n_sigma=RISE_SIGMA):
     ok = np.isfinite(st) & (st > 0) & np.isfinite(vh) & (vh > 0)
     o = np.argsort(st[ok])
     st, y = st[ok][o], np.log(vh[ok][o])
-    rel = ve[ok][o] / vh[ok][o]
-    rel = np.where(np.isfinite(rel) & (rel > 0), np.maximum(rel, MIN_REL_ERR), DEFAULT_REL_ERR)
+    rel = _rel_errors(ve[ok][o], vh[ok][o])
     if not (np.isfinite(st_break) and st_break > 0):
         return RiseReading(nan, nan, nan, nan, "no break to read above")
-    below = st < st_break
+    below = st <= st_break * (1.0 + 1e-9)
     if below.sum() < 2:
         return RiseReading(nan, nan, nan, nan,
                            f"{int(below.sum())} point(s) below the break; a plateau needs 2")

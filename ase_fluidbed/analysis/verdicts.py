@@ -32,6 +32,7 @@ import math
 import numpy as np
 from scipy import stats
 
+from .fits import _sigma as _fit_sigma
 from .fits import fit_linear
 from .paper import PAPER, grid_sigma_ln
 from .phases import CHANNELING
@@ -124,9 +125,11 @@ def energy_linear_above_uc(fit_result):
                       UNRESOLVED, getattr(r, "reason", None) or "no eq. (6) fit")
     p = float(stats.chi2.sf(r.chi2, r.dof))
     worst = ""
-    if r.x is not None and r.yerr is not None and len(r.x):
-        # which points carry the chi^2: a misfit at one end is not a curved law
-        z = (np.asarray(r.y, float) - r.predict(r.x)) / np.asarray(r.yerr, float)
+    sig = None if r.x is None else _fit_sigma(r.yerr, np.asarray(r.y, float))
+    if sig is not None and len(r.x):
+        # which points carry the chi^2 (with the sigmas the fit used): a misfit at one end
+        # is not a curved law
+        z = (np.asarray(r.y, float) - r.predict(r.x)) / sig
         k = np.argsort(-np.abs(z))[:2]
         worst = "; largest residuals " + ", ".join(
             f"u = {r.x[i]:g}: {z[i]:+.1f} sigma" for i in k if np.isfinite(z[i]))
@@ -191,7 +194,8 @@ def transition_near(entry, paper_st=5.0):
     sig_paper = grid_sigma_ln(paper_st) or 0.0
     z = math.log(v / paper_st) / math.hypot(sig_ln, sig_paper)
     why = (f"ln(St*/5) = {math.log(v / paper_st):+.2f} against sigma_ln = {sig_ln:.2f} "
-           f"(ours) + {sig_paper:.2f} (the paper's grid reading, no error stated)")
+           f"(ours) ⊕ {sig_paper:.2f} (the paper's grid reading, no error stated; in "
+           "quadrature)")
     first = (entry.get("condition") or {}).get("first_rising")
     if first is not None:
         # the hinge gives the onset of the rise; a reader of V_H on a grid of St calls the
@@ -254,10 +258,26 @@ def height_flat_in_channeling(stokes, H_mean, H_err, phase, c_h=None):
 
 def height_fit_jointly(entry):
     """Claim 'H-bar = C_H ln St + D_H with C_H = 3.087 +- 0.055, D_H = 16.51 +- 0.14'
-    (eq. 18, Fig. 14) as one test: the two fitted parameters are strongly correlated
-    (D_H is the intercept at St = 1, outside the bubbling points), so their separate
-    sigma-distances overstate the evidence.  chi^2 = d^T (C_ours + C_paper)^-1 d for
-    2 dof, the paper's errors taken as independent (it gives no covariance)."""
+    (eq. 18, Fig. 14) as one test.
+
+    The two fitted parameters are strongly correlated (D_H is the intercept at St = 1,
+    outside the bubbling points), so their separate sigma-distances overstate the
+    evidence.  ``chi^2 = d^T (C_ours + C_paper)^-1 d`` for 2 dof; the paper gives no
+    covariance, so ``C_paper`` is taken diagonal, and, as a sensitivity, with our
+    correlation (the same kind of fit has the same kind of correlation).
+
+    Parameters
+    ----------
+    entry : dict
+        The ``C_H`` entry of ``fits.json``: ``params`` (``C_H``, ``D_H`` with ``value``)
+        and ``cov`` (rows and columns in the order of ``params``) [a^2].
+
+    Returns
+    -------
+    dict
+        ``claim, paper, ours, error, sigma, verdict, reason`` (verdict from the diagonal
+        ``C_paper``).
+    """
     name = "C_H and D_H jointly (eq. 18)"
     par = (entry or {}).get("params") or {}
     cov = (entry or {}).get("cov")
@@ -267,15 +287,21 @@ def height_fit_jointly(entry):
     keys = list(par)
     i, j = keys.index("C_H"), keys.index("D_H")
     c = np.asarray(cov, float)[np.ix_([i, j], [i, j])]
+    if not (np.all(np.isfinite(c)) and c[0, 0] > 0 and c[1, 1] > 0):
+        return _claim(name, None, None, None, None, UNRESOLVED,
+                      "the fit's covariance is degenerate")
     d = np.array([par["C_H"]["value"] - PAPER["C_H"]["value"],
                   par["D_H"]["value"] - PAPER["D_H"]["value"]])
-    c_tot = c + np.diag([PAPER["C_H"]["error"] ** 2, PAPER["D_H"]["error"] ** 2])
-    chi2 = float(d @ np.linalg.solve(c_tot, d))
-    p = float(stats.chi2.sf(chi2, 2))
     rho = float(c[0, 1] / math.sqrt(c[0, 0] * c[1, 1]))
+    sp = np.array([PAPER["C_H"]["error"], PAPER["D_H"]["error"]])
+    chi2 = float(d @ np.linalg.solve(c + np.diag(sp ** 2), d))
+    paper_corr = np.outer(sp, sp) * np.array([[1.0, rho], [rho, 1.0]])
+    chi2_corr = float(d @ np.linalg.solve(c + paper_corr, d))
+    p = float(stats.chi2.sf(chi2, 2))
     return _claim(name, "3.087, 16.51", None, None, None, _verdict_p(p),
                   f"chi^2 = {chi2:.3g} for 2 dof (p = {p:.2g}); correlation of our C_H and "
-                  f"D_H {rho:+.2f}")
+                  f"D_H {rho:+.2f}; with the paper's errors given the same correlation "
+                  f"chi^2 = {chi2_corr:.3g}")
 
 
 def ch_proportional_to_flow(vs_flow):
