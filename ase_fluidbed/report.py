@@ -294,6 +294,30 @@ def _write_points(path, agg):
                                        if c not in ("flow", "stokes", "seed", "phase")]))
 
 
+def stamp_grid_phases(summary_csv):
+    """Write the grid's phases (:func:`~ase_fluidbed.report_sections.classify_table`) into
+    a ``summary.csv`` in place, keeping each run's own criterion as ``phase_run``.
+
+    A table rebuilt from the points' ``summary.json`` carries the per-run criterion only;
+    stamping it makes the table say what the report says, also before a report is made.
+
+    Parameters
+    ----------
+    summary_csv : str or Path
+
+    Returns
+    -------
+    dict
+        The stamped table (:func:`~ase_fluidbed.analysis.summary.read_table` columns).
+    """
+    from .report_sections import classify_table
+
+    path = Path(summary_csv)
+    t, _, _ = classify_table(read_table(path))
+    _restamp_phases(path, t)
+    return t
+
+
 def _restamp_phases(path, table):
     """Write the grid's ``phase`` (and the per-run ``phase_run``) into ``summary.csv``."""
     import csv

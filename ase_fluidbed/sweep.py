@@ -481,7 +481,8 @@ def run_sweep(flows, stokes, seeds=(0,), *, out_dir=DEFAULT_OUT, simulate=None,
 
 
 def collect_results(out_dir=DEFAULT_OUT):
-    """Rebuild ``summary.csv`` from the points' ``summary.json``/``failure.json``.
+    """Rebuild ``summary.csv`` from the points' ``summary.json``/``failure.json``, with the
+    grid's phases (:func:`~ase_fluidbed.report.stamp_grid_phases`).
 
     Returns
     -------
@@ -503,4 +504,10 @@ def collect_results(out_dir=DEFAULT_OUT):
                     break
     rows.sort(key=lambda r: (r.get("flow", 0), r.get("stokes", 0), r.get("seed", 0)))
     write_table(rows, out / "summary.csv")
+    if any(r.get("status") == "ok" for r in rows):
+        # the per-run criterion is not the grid's classification: stamp the grid's, so a
+        # rerun that skips every point leaves the committed table as it was
+        from .report import stamp_grid_phases
+
+        stamp_grid_phases(out / "summary.csv")
     return out / "summary.csv"

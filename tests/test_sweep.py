@@ -124,6 +124,24 @@ def test_committed_summaries_without_trajectories_are_skipped(tmp_path):
     assert other.computed == 1
 
 
+def test_table_carries_the_grid_phases_and_a_skipping_rerun_keeps_it(tmp_path):
+    # the table rebuilt from the points' summaries had the per-run criterion as 'phase',
+    # so a rerun that skipped every committed point rewrote 64 of 136 phases
+    from ase_fluidbed.report_sections import classify_table
+
+    kw = dict(out_dir=tmp_path, simulate=synthetic_simulate_point, total_time=40.0,
+              sample_interval=0.5, scheduler="sync", progress=False)
+    run_sweep([0.05, 0.3], [1.0, 10.0], [0], **kw)
+    csv = tmp_path / "summary.csv"
+    before = csv.read_bytes()
+    t = read_table(tmp_path)
+    grid, _, _ = classify_table({k: v for k, v in t.items() if k != "phase_run"}
+                                | {"phase": t["phase_run"]})
+    assert list(t["phase"]) == list(grid["phase"]) and "phase_run" in t
+    assert run_sweep([0.05, 0.3], [1.0, 10.0], [0], **kw).skipped == 4
+    assert csv.read_bytes() == before
+
+
 # ---------------------------------------------------------------- knob names (issue 16)
 COMMITTED = Path(__file__).resolve().parents[1] / "results" / "paper_full" / "points"
 
