@@ -42,7 +42,8 @@ def classify_table(table, *, band=1.0):
     """
     if "phase_run" in table:          # a table the report stamped before
         table = dict(table, phase=np.asarray(table["phase_run"], dtype=object))
-    agg = aggregate_points(table)
+    # a point has no per-run label: the seeds' phase_run stays in the per-run table
+    agg = aggregate_points({k: v for k, v in table.items() if k != "phase_run"})
     grid = classify_grid(agg, band=band)
     agg = dict(agg, phase=grid.phase, phase_reason=grid.reason)
     lookup = {_key(u, s): p for u, s, p in zip(agg["flow"], agg["stokes"], grid.phase)}
