@@ -65,6 +65,8 @@ MODE_COST_PER_PAIR_PLANAR = {"finufft": 6.9, "ducc0": 5.9, "gaussian": 4.8}
 BIND_COST_PER_PAIR = 11.0
 #: Products per :meth:`bind` the splitting is balanced for: a dynamics step binds once and
 #: multiplies ~20-35 times (the GMRES iterations of one solve and its residual checks).
+#: Whole steps at N = 4000 with 10 / 30 / 100 (``benchmarks/bench_knobs.py``): 194 / 192 /
+#: 186 Cholesky(798), within the runs' spread; velocities within 7e-6 of each other.
 PRODUCTS_PER_BIND = 30.0
 
 #: NUFFT tolerance relative to the Ewald tolerance.  The product's error is the Ewald

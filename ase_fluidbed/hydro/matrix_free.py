@@ -75,10 +75,12 @@ FIXED_BLOCKS = ("dense", "self")
 #: Wavenumber [1/a] of the preconditioner's long-wave correction: modes below it have far-field
 #: mobilities ``~ 1 + 4.5 phi / k^2`` (3D) that ``m0 I`` misses; the rank grows like ``V k^3``.
 DEFAULT_LONG_WAVE = 0.5
-#: Largest rank of that correction (the modes of smallest |k| first, four columns each in
-#: 3D): its basis is a dense ``(nc N, rank)`` array and costs ``rank`` sparse solves per
-#: factorization.  Measured on whole steps at N = 16000 (3D, fast preset): rank 400 / 600 /
-#: 800 take 28.0 / 26.4 / 23.8 GMRES iterations and 7.5 / 8.3 / 9.7 s a step.
+#: Largest rank of that correction (the modes of smallest |k| first, two columns each in
+#: 3D: the directions transverse to k): it costs ``rank`` sparse solves per factorization.
+#: Measured on whole steps at N = 16000 (3D, fast preset): rank 400 / 600 / 800 take
+#: 28.0 / 26.4 / 23.8 GMRES iterations and 7.5 / 8.3 / 9.7 s a step; at N = 4000
+#: (``benchmarks/bench_knobs.py``) rank 0 / 200 / 400 take 39.8 / 20.8 / 20.4 iterations
+#: and 254 / 185 / 191 Cholesky(798) a step, 600 the same as 400 (fewer modes exist).
 LONG_WAVE_MAX_RANK = 400
 #: The same for planar scenes.  Its set-up costs ``N rank^2``: measured on the wide bed of
 #: 4096 + 160 spheres (fast preset, whole steps), rank 600 / 300 / 200 take 26 / 32 / 37

@@ -66,7 +66,10 @@ def spatial_order(positions, cell, side=4.0):
 
     Measured (one thread, 3D beds at phi 0.3, the model's r_cut): a real-space sweep of
     4.0e6 pairs at N = 16000 takes 75 against 99 ms in the beds' random order, 15 against
-    17 ms at N = 2000 (the forces of 2000 spheres stay in cache in any order).
+    17 ms at N = 2000 (the forces of 2000 spheres stay in cache in any order).  Whole
+    steps at N = 4000 with cells of 2 / 4 / 8 a or none (``benchmarks/bench_knobs.py``):
+    192 / 196 / 195 / 193 Cholesky(798), the same within the runs' spread; velocities
+    agree to 2e-13.
 
     Parameters
     ----------
