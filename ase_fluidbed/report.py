@@ -168,7 +168,7 @@ def write_report(results_dir, *, table=None, stokes_ref=10.0, flow_ref=0.3,
     _write_points(rd / "points.csv", agg)
     fits, results = fit_all(t, stokes_ref=stokes_ref, flow_ref=flow_ref,
                             energy_method=energy_method)
-    verdicts = claims(fits, results, agg, flow_ref=flow_ref)
+    verdicts = claims(fits, results, agg, flow_ref=flow_ref, grid=grid)
     fits["claims"] = verdicts
     eps_scan = epsilon_window_scan(rd / "points", agg, stokes=stokes_ref)
     fits["epsilon"]["by_window"] = eps_scan

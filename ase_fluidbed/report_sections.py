@@ -16,15 +16,12 @@ import numpy as np
 from .analysis.classify import ETA_MIN, MIN_VALUES, classify_grid
 from .analysis.paper import PAPER
 from .analysis.phases import FIXED, PHASES
-from .analysis.summary import aggregate_points
+from .analysis.statistics import resolved_from_zero
+from .analysis.summary import aggregate_points, point_key as _key
 from .analysis.verdicts import (ch_proportional_to_flow, compare_value,
                                 energy_linear_above_uc, energy_peak_near_transition,
                                 height_fit_jointly, height_flat_in_channeling, transition_near,
                                 transition_read_near, uc_independent_of_stokes)
-
-
-def _key(u, s):
-    return (float(f"{float(u):.10g}"), float(f"{float(s):.10g}"))
 
 
 def classify_table(table, *, band=1.0):
@@ -173,7 +170,7 @@ def transition_definitions_section(agg, grid):
             # the error is St* sigma_ln of a log-scale quantity: shown as a factor
             cells.append(f"{v:.3g} ×÷ {math.exp(err / v):.2f}" if v is not None and err
                          else _num(v) if v is not None else f"— ({e.get('reason')})")
-        r = _line_reading(line)
+        r = _line_reading(line, h)
         cells.append(f"({r.previous:g}, {r.first:g}] ({r.z_first:.1f}σ)"
                      if r is not None and r.reason is None
                      else f"— ({getattr(r, 'reason', 'no points')})")
@@ -198,29 +195,35 @@ def _line(agg, flow):
     return {k: np.asarray(v)[m][o] for k, v in agg.items()}
 
 
-def claims(fits, results, agg, *, flow_ref=0.3):
+def claims(fits, results, agg, *, flow_ref=0.3, grid=None):
     """Every claim of the paper with our value, sigma-distance and verdict
-    (:mod:`ase_fluidbed.analysis.verdicts`)."""
+    (:mod:`ase_fluidbed.analysis.verdicts`); ``grid`` (:func:`classify_table`'s), when
+    given, supplies each line's hinge fit instead of fitting it again."""
     out = [uc_independent_of_stokes((fits.get("u_c") or {}).get("by_stokes")),
            energy_linear_above_uc(results.get("energy_flow"))]
     st_t = fits.get("st_transition") or {}
+    readings = {}
     for u in (0.2, 0.3, 0.4):
         line = _line(agg, u)
         if not len(line.get("stokes", [])):
             continue
-        tr = st_t if math.isclose(u, flow_ref) else _line_transition(line)
+        hinge = _hinge_of(grid, u)
+        tr = st_t if math.isclose(u, flow_ref) else _line_transition(line, hinge)
         c = energy_peak_near_transition(line["stokes"], line["E_mean"], line["E_err"],
                                         tr.get("value"), tr.get("error"))
         # the paper shows Ē(St) at u = 0.3 only (Fig. 7); the other lines extend it
         c["claim"] += f" (u∞ = {u:g})" + ("" if math.isclose(u, flow_ref)
                                           else ", beyond the paper's Fig. 7")
-        r = _line_reading(line)
+        r = readings[u] = _line_reading(line, hinge)
         if r is not None and r.reason is None:
             c["reason"] += ("; the grid reading puts the transition in "
                             f"({r.previous:g}, {r.first:g}]")
         out.append(c)
     out.append(transition_near(st_t))
-    out.append(transition_read_near(_line_reading(_line(agg, flow_ref))))
+    ref = next((r for u, r in readings.items() if math.isclose(u, flow_ref)), None)
+    if ref is None:
+        ref = _line_reading(_line(agg, flow_ref), _hinge_of(grid, flow_ref))
+    out.append(transition_read_near(ref))
     out.append(compare_value("epsilon", fits.get("epsilon") or {}))
     out.append(compare_value("epsilon_prime", fits.get("epsilon_prime") or {}))
     line = _line(agg, flow_ref)
@@ -258,22 +261,37 @@ def note_epsilon_window(rows, scan):
     return rows
 
 
-def _line_reading(line):
+def _hinge_of(grid, flow):
+    """The hinge fit :func:`~ase_fluidbed.analysis.classify.classify_grid` made of the
+    ``flow`` line (None without a grid or a line)."""
+    lines = getattr(grid, "lines", None) or {}
+    return next((h for u, h in lines.items() if math.isclose(u, flow)), None)
+
+
+def _line_reading(line, hinge=None):
     """The grid reading of one line's transition, above the line's own hinge St* (not
-    the fits' choice of method or line); None without a resolved break."""
+    the fits' choice of method or line; ``hinge``, that fit if already made); None
+    without a resolved break."""
     from .analysis.transition import first_above_plateau, hinge_fit
 
     if not len(line.get("stokes", [])):
         return None
     on = np.asarray(line["phase"], dtype=object) != FIXED
     st, vh, ve = (np.asarray(line[k], float)[on] for k in ("stokes", "V_H", "V_H_err"))
-    h = hinge_fit(st, vh, ve)
+    h = hinge_fit(st, vh, ve) if hinge is None else hinge
     if not h.supported:
         return None
     return first_above_plateau(st, vh, ve, h.st_transition)
 
 
-def _line_transition(line):
+def _line_transition(line, hinge=None):
+    """``{"value", "error", ...}`` of one line's transition St (the hinge's St* and
+    St* sigma_ln); ``hinge``, the line's fit if already made."""
+    if hinge is not None:
+        if not hinge.supported:
+            return {"value": None, "error": None, "reason": hinge.reason}
+        return {"value": hinge.st_transition,
+                "error": hinge.st_transition * hinge.sigma_ln, "reason": None}
     from .analysis.fits import transition_stokes
 
     r = transition_stokes(line["stokes"], line["V_H"], line.get("V_H_err"), line["phase"])
@@ -320,8 +338,7 @@ def lubrication_claims_lines(block, fits):
         b = r.get("base") or {}
         rel = r.get("relative")
         return (not r.get("rest") and rel is not None and math.isfinite(rel)
-                and b.get("value") is not None and b.get("error") is not None
-                and abs(b["value"]) > 2 * b["error"])
+                and resolved_from_zero(b.get("value"), b.get("error")))
 
     by = {}
     for name, res in (block or {}).items():
@@ -416,10 +433,8 @@ def _relative(row):
     if row.get("rest"):
         return "at rest in both"
     base = row.get("base") or {}
-    v, e = base.get("value"), base.get("error")
-    if v is not None and e is not None and abs(v) <= 2 * e:
-        # a relative difference to a base that is zero within its error is a number
-        # without meaning (it printed +1.5e9 % for a settled bed's D_x); z still tells
+    if not resolved_from_zero(base.get("value"), base.get("error")):
+        # it printed +1.5e9 % for a settled bed's D_x; z still tells
         return "— (base not resolved from 0 at 2σ)"
     return f"{100 * row['relative']:+.1f} %"
 

@@ -45,6 +45,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 from _common import RESULTS, cholesky_unit, machine, save, save_figure  # noqa: E402
 
+from ase_fluidbed.analysis.statistics import resolved_from_zero  # noqa: E402
+
 OBSERVABLES = (("E_mean", "E_err", "Ē", 0.03), ("H_mean", "H_err", "H̄", 0.03),
                ("V_H", "V_H_err", "V_H", 0.20), ("c4c2", "c4c2_err", "C4/C2²", 0.20),
                ("D_x", "D_x_err", "D_x", 0.20))
@@ -289,8 +291,7 @@ def markdown(result):
                 for r in c["rows"]:
                     flag = "" if r["precise"] else " (σ above bound)"
                     b = r["base"] or {}
-                    zero = (b.get("value") is not None and b.get("error") is not None
-                            and abs(b["value"]) <= 2 * b["error"])
+                    zero = not resolved_from_zero(b.get("value"), b.get("error"))
                     diff = ("at rest in both (not in χ²)" if r.get("rest")
                             else "— (base not resolved from 0 at 2σ)" if zero
                             else f"{100 * r['relative']:+.1f} %{flag}")

@@ -79,6 +79,18 @@ def blocking_levels(x):
     return np.array(rows, float).reshape(-1, 4)
 
 
+def resolved_from_zero(value, error, n_sigma=2.0):
+    """Whether an estimate ``value +- error`` excludes 0 by more than ``n_sigma`` errors.
+
+    A relative difference to an estimate that does not (a settled bed's D_x of
+    round-off) is a number without meaning.  False when either is None or not finite.
+    """
+    if value is None or error is None:
+        return False
+    value, error = float(value), float(error)
+    return bool(np.isfinite(value) and np.isfinite(error) and abs(value) > n_sigma * error)
+
+
 def block_average(x, min_blocks=4):
     """Mean of a correlated series with its Flyvbjerg--Petersen blocking error.
 

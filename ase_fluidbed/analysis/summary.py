@@ -343,6 +343,12 @@ def rows_to_table(rows):
     return records.rows_to_table(rows, SUMMARY_COLUMNS)
 
 
+def point_key(flow, stokes):
+    """The ``(u_inf, St)`` of a grid point as a hashable key, rounded to 10 significant
+    digits so that values written and read back (or averaged) as floats land on one key."""
+    return (float(f"{float(flow):.10g}"), float(f"{float(stokes):.10g}"))
+
+
 def aggregate_points(table):
     """Average rows with equal ``(flow, stokes)`` (several seeds) into one row each.
 
@@ -376,7 +382,7 @@ def aggregate_points(table):
     keys = []
     groups = {}
     for i in np.nonzero(ok)[0]:
-        k = (float(f"{flow[i]:.10g}"), float(f"{st[i]:.10g}"))
+        k = point_key(flow[i], st[i])
         if k not in groups:
             groups[k] = []
             keys.append(k)
@@ -479,8 +485,7 @@ def seed_scatter_check(table, columns=("E_mean", "H_mean", "V_H", "D_x", "c4c2")
         ok &= np.asarray(t["phase"], dtype=object) != "fixed"
     groups = {}
     for i in np.nonzero(ok)[0]:
-        key = (float(f"{float(t['flow'][i]):.10g}"), float(f"{float(t['stokes'][i]):.10g}"))
-        groups.setdefault(key, []).append(i)
+        groups.setdefault(point_key(t["flow"][i], t["stokes"][i]), []).append(i)
     out = {}
     for c in columns:
         if c not in t or VALUE_ERRORS.get(c) not in t:
