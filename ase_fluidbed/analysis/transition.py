@@ -228,17 +228,12 @@ def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
     -------
     HingeFit
     """
-    st = np.asarray(stokes, float).ravel()
-    vh = np.asarray(V_H, float).ravel()
-    ve = (np.full_like(vh, np.nan) if V_H_err is None
-          else np.broadcast_to(np.asarray(V_H_err, float), vh.shape))
-    ok = np.isfinite(st) & (st > 0) & np.isfinite(vh) & (vh > 0)
-    n = int(ok.sum())
+    st, y, rel = _line_points(stokes, V_H, V_H_err)
+    n = len(st)
     if n < MIN_LINE_POINTS:
         return _nan(n, f"{n} point(s) with V_H > 0; the hinge needs >= {MIN_LINE_POINTS}")
-    o = np.argsort(st[ok])
-    x, y = np.log(st[ok][o]), np.log(vh[ok][o])
-    w = 1.0 / _rel_errors(ve[ok][o], vh[ok][o]) ** 2
+    x = np.log(st)
+    w = 1.0 / rel ** 2
     if np.ptp(x) <= 0:
         return _nan(n, "all points at one St")
     # the break must leave two points on each side (a plateau and a rise of >= 2 points)
@@ -257,9 +252,21 @@ def hinge_fit(stokes, V_H, V_H_err=None, *, n_grid=400):
         reason = (f"no resolved break: V_H(St) is as well described by one power law "
                   f"(bootstrap p = {p:.2g})" if p >= P_BREAK else
                   f"the rise above the break is not resolved (slope {b:.2g} +- {b_err:.2g})")
-    first = float(st[ok][o][x > xb].min())
+    first = float(st[x > xb].min())
     return HingeFit(float(math.exp(xb)), sigma_ln, float(math.exp(coef[0])), b, b_err,
                     first, chi2, dof, p, supported, n, reason, p_f)
+
+
+def _line_points(stokes, V_H, V_H_err):
+    """One line's usable points, sorted in St: ``St``, ``ln V_H`` and the relative errors
+    of :func:`_rel_errors` (points with St or V_H not positive and finite dropped)."""
+    st = np.asarray(stokes, float).ravel()
+    vh = np.asarray(V_H, float).ravel()
+    ve = (np.full_like(vh, np.nan) if V_H_err is None
+          else np.broadcast_to(np.asarray(V_H_err, float), vh.shape))
+    ok = np.isfinite(st) & (st > 0) & np.isfinite(vh) & (vh > 0)
+    o = np.argsort(st[ok])
+    return st[ok][o], np.log(vh[ok][o]), _rel_errors(ve[ok][o], vh[ok][o])
 
 
 def _rel_errors(err, value):
@@ -319,14 +326,7 @@ def first_above_plateau(stokes, V_H, V_H_err=None, st_break=float("nan"), *,
         of ``first``; NaN with a ``reason`` when there is no plateau or no such point.
     """
     nan = float("nan")
-    st = np.asarray(stokes, float).ravel()
-    vh = np.asarray(V_H, float).ravel()
-    ve = (np.full_like(vh, np.nan) if V_H_err is None
-          else np.broadcast_to(np.asarray(V_H_err, float), vh.shape))
-    ok = np.isfinite(st) & (st > 0) & np.isfinite(vh) & (vh > 0)
-    o = np.argsort(st[ok])
-    st, y = st[ok][o], np.log(vh[ok][o])
-    rel = _rel_errors(ve[ok][o], vh[ok][o])
+    st, y, rel = _line_points(stokes, V_H, V_H_err)
     if not (np.isfinite(st_break) and st_break > 0):
         return RiseReading(nan, nan, nan, nan, "no break to read above")
     below = st <= st_break * (1.0 + 1e-9)
